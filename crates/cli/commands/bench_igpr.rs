@@ -1,0 +1,311 @@
+//! `curbfuse bench igpr`: accuracy of the Leddar iGPR features on simulated frames (the
+//! simulator knows the true step and which returns are spurious) and timings: µs per frame of
+//! features at fixed θ, and exact GP fit + predict at N = 500 (the problem bench/gp_bench.py
+//! times with scikit-learn / numpy on the same machine).
+use std::path::PathBuf;
+use std::time::Instant;
+
+use curb_igpr::{FeatureExtractor, GpParams, LeddarParams, Theta};
+use curb_sim::Simulator;
+
+use super::features::read_params;
+use super::simulate::{load_config, sim_error};
+
+/// Arguments of `curbfuse bench igpr`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    /// Simulated frames to evaluate.
+    #[arg(long, default_value_t = 3000)]
+    pub frames: u64,
+    /// Simulator seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Simulator configuration (TOML); defaults when omitted.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Spurious-return probability per channel for the outlier-recall run (overrides the
+    /// config's `leddar.spurious_probability`, so enough outliers are injected to measure).
+    #[arg(long, default_value_t = 0.03)]
+    pub spurious: f64,
+    /// iGPR/feature parameters (TOML, `LeddarParams`).
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// Points of the GP timing problem.
+    #[arg(long, default_value_t = 500)]
+    pub gp_n: usize,
+    /// Write the results as JSON here too.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// What `bench igpr` measured.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct BenchIgprResult {
+    /// Frames evaluated.
+    pub frames: u64,
+    /// Frames with a true drop ≥ 5 cm whose edge lies inside the beams' footprint.
+    pub step_frames: usize,
+    /// Of those, frames where a step was detected.
+    pub step_detected: usize,
+    /// Median |estimated − true| step height over detected step frames, metres.
+    pub median_step_height_error_m: Option<f64>,
+    /// Median |estimated − true| step distance over detected step frames, metres.
+    pub median_step_distance_error_m: Option<f64>,
+    /// Frames without a true edge ahead in the footprint on which a step was reported.
+    pub false_step_frames: usize,
+    /// Frames without a true edge in the footprint.
+    pub flat_frames: usize,
+    /// Spurious returns (simulator truth) among returns of fitted frames.
+    pub spurious_returns: usize,
+    /// Fraction of them classified as outliers by iGPR.
+    pub outlier_recall: Option<f64>,
+    /// Spurious returns more than 3 cm off the true ground (visibly off the profile).
+    pub spurious_returns_off_ground: usize,
+    /// Outlier recall over those.
+    pub outlier_recall_off_ground: Option<f64>,
+    /// Pavement returns (ground truth pavement under the walker) wrongly called outliers.
+    pub pavement_false_outlier_rate: Option<f64>,
+    /// Frames whose features were (partly) undefined.
+    pub undefined_frames: usize,
+    /// Mean µs per frame of feature extraction (fixed θ, one thread).
+    pub us_per_frame: f64,
+    /// GP problem size.
+    pub gp_n: usize,
+    /// Median ms of fit (Cholesky) + predict mean and std at N test points, fixed θ.
+    pub gp_fit_predict_ms: f64,
+    /// Median ms of one log marginal likelihood + gradient evaluation.
+    pub gp_lml_grad_ms: f64,
+    /// ms of a full hyper-parameter learning (BFGS, 3 restarts).
+    pub gp_learn_ms: f64,
+    /// ns per 16 × 16 kernel factorisation with faer (in place, no allocation).
+    pub chol16_faer_ns: f64,
+    /// ns per 16 × 16 kernel factorisation with a textbook loop.
+    pub chol16_plain_ns: f64,
+}
+
+fn pseudo_noise(i: usize) -> f64 {
+    // Same deterministic noise as bench/gp_fixtures.py and bench/gp_bench.py.
+    let k = (i + 1) as f64;
+    (12.9898 * k).sin() * 0.7 + (78.233 * k * 0.37).sin() * 0.3
+}
+
+/// The N-point timing problem shared with bench/gp_bench.py: x = 10 i / N,
+/// y = sin x + 0.1 noise, θ = (1, 1, 0.1), test points offset by half a step.
+pub fn gp_problem(n: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let x: Vec<f64> = (0..n).map(|i| 10.0 * i as f64 / n as f64).collect();
+    let y = x
+        .iter()
+        .enumerate()
+        .map(|(i, v)| v.sin() + 0.1 * pseudo_noise(i))
+        .collect();
+    let xs = (0..n).map(|i| 10.0 * (i as f64 + 0.5) / n as f64).collect();
+    (x, y, xs)
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
+}
+
+fn time_ms<T>(reps: usize, mut f: impl FnMut() -> anyhow::Result<T>) -> anyhow::Result<f64> {
+    let mut t = Vec::with_capacity(reps);
+    for _ in 0..reps {
+        let t0 = Instant::now();
+        std::hint::black_box(f()?);
+        t.push(t0.elapsed().as_secs_f64() * 1e3);
+    }
+    Ok(median(t).unwrap_or(0.0))
+}
+
+/// Run the benchmark; prints a summary and returns the numbers.
+pub fn bench_igpr(args: &Args) -> anyhow::Result<BenchIgprResult> {
+    let mut cfg = load_config(args.config.as_deref())?;
+    cfg.leddar.spurious_probability = args.spurious;
+    let params = match &args.params {
+        Some(p) => read_params(p)?,
+        None => LeddarParams::default(),
+    };
+    let sim = Simulator::new(cfg.clone()).map_err(sim_error)?;
+    let geom = cfg.leddar.geometry();
+    let ex = FeatureExtractor::new(&geom, params)?;
+    // Footprint of the beams on flat ground: an edge outside it cannot be seen.
+    let h = geom.mount_height_m;
+    let foot: Vec<f64> = geom
+        .channel_depression_deg
+        .iter()
+        .map(|a| h / a.to_radians().tan())
+        .collect();
+    let (fmin, fmax) = foot
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
+
+    let mut frames = Vec::with_capacity(args.frames as usize);
+    let mut scratch = curb_sim::Scratch::default();
+    let mut pixels = Vec::new();
+    for i in 0..args.frames {
+        frames.push(sim.frame_parts(args.seed, i, false, &mut scratch, &mut pixels));
+    }
+    // Timing: features only, one thread, all frames, best of 3 passes.
+    let mut best = f64::INFINITY;
+    for _ in 0..3 {
+        let t0 = Instant::now();
+        for f in &frames {
+            std::hint::black_box(ex.features(&f.leddar.distances)?);
+        }
+        best = best.min(t0.elapsed().as_secs_f64());
+    }
+    let us_per_frame = 1e6 * best / frames.len().max(1) as f64;
+
+    let (mut dh, mut dd) = (Vec::new(), Vec::new());
+    let (mut step_frames, mut step_detected, mut false_steps, mut flat) = (0, 0, 0, 0);
+    let (mut spur, mut spur_hit, mut spur_off, mut spur_off_hit) = (0, 0, 0, 0);
+    let (mut pave, mut pave_bad) = (0usize, 0usize);
+    let mut undefined = 0;
+    for f in &frames {
+        let a = ex.analyse(&f.leddar.distances)?;
+        let t = &f.truth;
+        if a.features.status != curb_igpr::leddar::FeatureStatus::Ok {
+            undefined += 1;
+        }
+        let det = a.features.step_detected == Some(true);
+        let in_view = t.step_distance_m.map(f64::from);
+        let visible = in_view.is_some_and(|d| d > fmin && d < fmax - 0.05);
+        if visible && t.step_height_m >= 0.05 {
+            step_frames += 1;
+            if det {
+                step_detected += 1;
+                if let (Some(eh), Some(ed), Some(td)) = (
+                    a.features.step_height_m,
+                    a.features.step_distance_m,
+                    in_view,
+                ) {
+                    dh.push((eh - f64::from(t.step_height_m)).abs());
+                    dd.push((ed - td).abs());
+                }
+            }
+        } else if !visible && t.wall_distance_m.is_none_or(|w| f64::from(w) > fmax + 0.3) {
+            flat += 1;
+            if det {
+                false_steps += 1;
+            }
+        }
+        let Some(fit) = &a.fit else { continue };
+        for (k, p) in a.points.iter().enumerate() {
+            let c = p.channel;
+            let lt = &t.leddar;
+            if lt.spurious[c] {
+                spur += 1;
+                let hit = !fit.inliers[k];
+                spur_hit += usize::from(hit);
+                // Height of the spurious point above the true ground hit along the same beam.
+                let off = (f64::from(lt.true_range_m[c])
+                    - f64::from(f.leddar.distances[c].unwrap_or(0.0)))
+                    * f64::from(lt.depression_deg[c]).to_radians().sin();
+                if off > 0.03 {
+                    spur_off += 1;
+                    spur_off_hit += usize::from(hit);
+                }
+            } else if lt.surface[c] == curb_sim::Surface::Pavement {
+                pave += 1;
+                pave_bad += usize::from(!fit.inliers[k]);
+            }
+        }
+    }
+    let ratio = |a: usize, b: usize| (b > 0).then(|| a as f64 / b as f64);
+
+    // GP timings on the shared N-point problem.
+    let (x, y, xs) = gp_problem(args.gp_n);
+    let theta = Theta::new(1.0, 1.0, 0.1);
+    let fixed = GpParams::new(theta).check()?;
+    let gp_fit_predict_ms = time_ms(7, || {
+        let fit = fixed.fit(&x, &y)?;
+        Ok(fit.predict_noisy(&xs))
+    })?;
+    let gp_lml_grad_ms = time_ms(5, || {
+        Ok(curb_igpr::log_marginal_likelihood(&x, &y, &theta, 0.0)?)
+    })?;
+    let learn = GpParams::new(theta).learn(true).restarts(3).check()?;
+    let gp_learn_ms = time_ms(1, || Ok(learn.fit(&x, &y)?.log_marginal_likelihood()))?;
+
+    let (chol16_faer_ns, chol16_plain_ns) = curb_igpr::gp::bench_small_cholesky(16, 9);
+
+    let r = BenchIgprResult {
+        frames: args.frames,
+        step_frames,
+        step_detected,
+        median_step_height_error_m: median(dh),
+        median_step_distance_error_m: median(dd),
+        false_step_frames: false_steps,
+        flat_frames: flat,
+        spurious_returns: spur,
+        outlier_recall: ratio(spur_hit, spur),
+        spurious_returns_off_ground: spur_off,
+        outlier_recall_off_ground: ratio(spur_off_hit, spur_off),
+        pavement_false_outlier_rate: ratio(pave_bad, pave),
+        undefined_frames: undefined,
+        us_per_frame,
+        gp_n: args.gp_n,
+        gp_fit_predict_ms,
+        gp_lml_grad_ms,
+        gp_learn_ms,
+        chol16_faer_ns,
+        chol16_plain_ns,
+    };
+    let cm = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{:.1} cm", 100.0 * v));
+    let pc = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{:.1} %", 100.0 * v));
+    println!(
+        "bench igpr: {} simulated frames (seed {}, spurious p {})",
+        r.frames, args.seed, args.spurious
+    );
+    println!(
+        "  steps >= 5 cm in view: {} frames, detected {} ({}); median |dh| {} (goal <= 1.5 cm), median |dd| {} (goal <= 10 cm)",
+        r.step_frames,
+        r.step_detected,
+        pc(ratio(r.step_detected, r.step_frames)),
+        cm(r.median_step_height_error_m),
+        cm(r.median_step_distance_error_m)
+    );
+    println!(
+        "  false steps: {} of {} frames without an edge in view",
+        r.false_step_frames, r.flat_frames
+    );
+    println!(
+        "  outlier recall on spurious returns: {} of {} (goal >= 95 %); > 3 cm off the ground: {} of {}; pavement false-outlier rate {}",
+        pc(r.outlier_recall),
+        r.spurious_returns,
+        pc(r.outlier_recall_off_ground),
+        r.spurious_returns_off_ground,
+        pc(r.pavement_false_outlier_rate)
+    );
+    println!(
+        "  features: {:.2} us/frame (goal <= 50 us); undefined frames: {}",
+        r.us_per_frame, r.undefined_frames
+    );
+    println!(
+        "  GP N={}: fit+predict(mean,std) {:.2} ms; lml+grad {:.2} ms; learn (BFGS, 3 restarts) {:.1} ms",
+        r.gp_n, r.gp_fit_predict_ms, r.gp_lml_grad_ms, r.gp_learn_ms
+    );
+    println!(
+        "  16x16 kernel Cholesky: faer {:.0} ns, textbook loop {:.0} ns",
+        r.chol16_faer_ns, r.chol16_plain_ns
+    );
+    Ok(r)
+}
+
+/// Run the command.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let r = bench_igpr(&args)?;
+    if let Some(p) = &args.json {
+        std::fs::write(p, serde_json::to_string_pretty(&r)?)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+    }
+    Ok(())
+}

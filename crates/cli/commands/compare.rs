@@ -1,0 +1,110 @@
+//! `curbfuse compare`: train camera-only, Leddar-only and fusion on the same samples, split and
+//! seed, and write one table of their val metrics (`compare.md`, `compare.csv`) into
+//! `runs/compare/<name>/` (each model's run directory beside it).
+use std::path::PathBuf;
+
+/// Arguments of `curbfuse compare`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    /// Walker-dataset v1 directory (default: the config's `data.dir`, else the simulated default).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Training config (TOML) shared by the three models (`model.branches` is ignored).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Epochs (overrides `train.epochs`).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Seed (overrides `train.seed`).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Parent directory of comparisons.
+    #[arg(long, default_value = "runs/compare")]
+    pub project: PathBuf,
+    /// Comparison name (default `exp`, then `exp2`, …).
+    #[arg(long)]
+    pub name: Option<String>,
+    /// Reuse an existing directory of that name.
+    #[arg(long)]
+    pub exist_ok: bool,
+}
+
+/// Rows added to the table after the three trained models: the iGPR baseline plugs in here
+/// (evaluated on the same val samples). Returns (row name, report) pairs.
+#[cfg(feature = "train")]
+pub fn extra_rows(
+    data: &curb_model::data::Prepared,
+    cfg: &curb_model::TrainConfig,
+) -> anyhow::Result<Vec<(String, curb_report::Report)>> {
+    let _ = (data, cfg);
+    Ok(Vec::new())
+}
+
+/// Run the command.
+#[cfg(feature = "train")]
+pub fn run(args: Args) -> anyhow::Result<()> {
+    use super::train::{CliObserver, dataset_dir, model_err};
+    use curb_model::Branches;
+
+    let mut cfg = match &args.config {
+        Some(p) => curb_model::TrainConfig::load(p).map_err(model_err)?,
+        None => curb_model::TrainConfig::default(),
+    };
+    if let Some(d) = &args.data {
+        cfg.data.dir = d.display().to_string();
+    }
+    if let Some(e) = args.epochs {
+        cfg.train.epochs = e;
+        cfg.curriculum.clear();
+    }
+    if let Some(s) = args.seed {
+        cfg.train.seed = s;
+    }
+    // One pairing and split for all three: made with the fusion config, so every model sees the
+    // same val frames (single-branch models use their half of each sample).
+    cfg.model.branches = Branches::Fusion;
+    cfg.check().map_err(model_err)?;
+    let data_dir = dataset_dir(&cfg)?;
+    curb_model::train::set_threads(cfg.train.threads);
+    let name = args.name.clone().unwrap_or_else(|| "exp".into());
+    let out = curb_model::train::next_run_dir(&args.project, &name, args.exist_ok);
+    std::fs::create_dir_all(&out)?;
+    let mut data = curb_model::data::Prepared::open(&data_dir, &cfg).map_err(model_err)?;
+    eprintln!(
+        "compare: {} samples ({}), train {} / val {} → {}",
+        data.samples.len(),
+        data.mode,
+        data.train.len(),
+        data.val.len(),
+        out.display()
+    );
+    for w in &data.warnings {
+        eprintln!("warning: {w}");
+    }
+    let mut table = curb_report::ComparisonTable::default();
+    for b in Branches::ALL {
+        let mut c = cfg.clone();
+        c.model.branches = b;
+        let mut obs = CliObserver::new(&format!("[{b}] "));
+        let outcome =
+            curb_model::train::train(&c, &mut data, &out.join(b.as_str()), false, &mut obs)
+                .map_err(model_err)?;
+        match outcome.best_report {
+            Some(r) => table.push(b.as_str(), r),
+            None => anyhow::bail!("{b}: training produced no validation report"),
+        }
+    }
+    for (n, r) in extra_rows(&data, &cfg)? {
+        table.push(n, r);
+    }
+    table.write(&out, "compare")?;
+    print!("{}", table.to_markdown());
+    println!("table in {}", out.join("compare.md").display());
+    Ok(())
+}
+
+/// Run the command (this build has no training: it needs the `train` feature).
+#[cfg(not(feature = "train"))]
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("`curbfuse compare` needs a build with the `train` feature")
+}

@@ -1,0 +1,481 @@
+//! `curbfuse lidar`: 3D LiDAR curb detection — `simulate` synthetic HDL-64E-like scans with
+//! ground truth, `detect` curb points in scans, `eval` precision/recall/F of iGPR and the RANSAC
+//! baseline against ground truth.
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use curb_lidar::candidates::CurbPoint;
+use curb_lidar::cloud::{self, LaserTable};
+use curb_lidar::eval::{self, Counts, EvalParams};
+use curb_lidar::pipeline::{self, DetectParams, Method};
+use curb_lidar::plot::{self, Bev};
+use curb_lidar::sim::{self, SceneKind, SceneMix, SensorModel, Truth};
+
+use crate::bad_input;
+use crate::progress::Progress;
+
+/// Arguments of `curbfuse lidar`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum Cmd {
+    /// Write synthetic scans (KITTI .bin) with ground-truth curb lines (JSON).
+    Simulate(SimArgs),
+    /// Detect curb points in a scan (.bin, .pcd, .csv) or a directory of scans.
+    Detect(DetectArgs),
+    /// Score iGPR and the RANSAC baseline against ground truth (a `lidar simulate` directory).
+    Eval(EvalArgs),
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum SceneArg {
+    Urban,
+    Highway,
+    Mixed,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum MethodArg {
+    Igpr,
+    Ransac,
+}
+
+/// Sensor options shared by the subcommands.
+#[derive(Debug, Clone, clap::Args)]
+struct SensorArgs {
+    /// Laser elevation table (one angle in degrees per line or comma-separated); default HDL-64E.
+    #[arg(long, value_name = "FILE")]
+    laser_table: Option<PathBuf>,
+    /// Sensor height above the road, metres.
+    #[arg(long, default_value_t = 1.73)]
+    mount_height_m: f64,
+}
+
+#[derive(Debug, clap::Args)]
+struct SimArgs {
+    /// Output directory (velodyne/, truth/, scenes.json).
+    #[arg(long)]
+    out: PathBuf,
+    /// Number of frames.
+    #[arg(long, default_value_t = 10)]
+    frames: usize,
+    /// Base seed (same seed → same files).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Scene family; `mixed` alternates urban and highway.
+    #[arg(long, value_enum, default_value_t = SceneArg::Mixed)]
+    scene: SceneArg,
+    /// Azimuth step, degrees (0.18 ≈ HDL-64E at 10 Hz, ~120k points per scan).
+    #[arg(long, default_value_t = 0.18)]
+    azimuth_step_deg: f64,
+    /// Lasers: 64 uses the HDL-64E table, other counts spread evenly over its +2°…−24.33° span.
+    #[arg(long, default_value_t = 64)]
+    lasers: usize,
+    #[command(flatten)]
+    sensor: SensorArgs,
+}
+
+#[derive(Debug, clap::Args)]
+struct DetectArgs {
+    /// A scan file or a directory of scans (its `velodyne/` subdirectory when present).
+    #[arg(long = "in", value_name = "SCAN|DIR")]
+    input: PathBuf,
+    /// Output CSV (x,y,z,ring,height_above_road_m) for one scan, a directory for many; stdout
+    /// when omitted for one scan.
+    #[arg(long, value_name = "FILE|DIR")]
+    out: Option<PathBuf>,
+    /// Bird's-eye-view PNG (a directory of PNGs for a directory input).
+    #[arg(long, value_name = "PNG|DIR")]
+    plot: Option<PathBuf>,
+    /// Road model feeding the candidate selector.
+    #[arg(long, value_enum, default_value_t = MethodArg::Igpr)]
+    method: MethodArg,
+    #[command(flatten)]
+    sensor: SensorArgs,
+}
+
+#[derive(Debug, clap::Args)]
+struct EvalArgs {
+    /// A `lidar simulate` directory (velodyne/*.bin + truth/*.json).
+    #[arg(long)]
+    data: PathBuf,
+    /// Write the results as JSON.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+    /// Bird's-eye-view PNG of the first frame (iGPR detections; black correct, red false).
+    #[arg(long, value_name = "PNG")]
+    plot: Option<PathBuf>,
+    /// A detection is correct within this horizontal distance of a true curb line, metres.
+    #[arg(long, default_value_t = 0.3)]
+    tolerance_m: f64,
+    /// Only detections and true samples within this range count, metres.
+    #[arg(long, default_value_t = 40.0)]
+    max_range_m: f64,
+    #[command(flatten)]
+    sensor: SensorArgs,
+}
+
+/// Run the command.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    match args.cmd {
+        Cmd::Simulate(a) => simulate(a),
+        Cmd::Detect(a) => detect(a),
+        Cmd::Eval(a) => evaluate(a),
+    }
+}
+
+fn lidar_err(e: curb_lidar::Error) -> anyhow::Error {
+    if e.is_bad_input() {
+        bad_input(e)
+    } else {
+        anyhow::Error::new(e)
+    }
+}
+
+fn table(s: &SensorArgs) -> anyhow::Result<LaserTable> {
+    match &s.laser_table {
+        None => Ok(LaserTable::hdl64e()),
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("{}: cannot read", p.display()))
+                .map_err(bad_input)?;
+            LaserTable::parse(p, &text).map_err(lidar_err)
+        }
+    }
+}
+
+fn params(s: &SensorArgs) -> anyhow::Result<DetectParams> {
+    let mut p = DetectParams::default();
+    p.profile.mount_height_m = s.mount_height_m;
+    p.check().map_err(lidar_err)?;
+    Ok(p)
+}
+
+fn method(m: MethodArg) -> Method {
+    match m {
+        MethodArg::Igpr => Method::Igpr,
+        MethodArg::Ransac => Method::Ransac,
+    }
+}
+
+fn simulate(a: SimArgs) -> anyhow::Result<()> {
+    if a.frames == 0 {
+        return Err(bad_input(anyhow::anyhow!("--frames must be at least 1")));
+    }
+    if !(a.azimuth_step_deg > 0.0 && a.azimuth_step_deg <= 10.0) {
+        return Err(bad_input(anyhow::anyhow!(
+            "--azimuth-step-deg must be in (0, 10]"
+        )));
+    }
+    let table = if a.sensor.laser_table.is_some() {
+        table(&a.sensor)?
+    } else if a.lasers == 64 {
+        LaserTable::hdl64e()
+    } else if a.lasers >= 1 {
+        LaserTable::uniform(a.lasers, -24.33, 2.0)
+    } else {
+        return Err(bad_input(anyhow::anyhow!("--lasers must be at least 1")));
+    };
+    let sensor = SensorModel {
+        table,
+        azimuth_step_deg: a.azimuth_step_deg,
+        mount_height_m: a.sensor.mount_height_m,
+        ..SensorModel::default()
+    };
+    let mix = match a.scene {
+        SceneArg::Urban => SceneMix::Urban,
+        SceneArg::Highway => SceneMix::Highway,
+        SceneArg::Mixed => SceneMix::Mixed,
+    };
+    let mut prog = Progress::new("simulate", a.frames as u64);
+    let m = sim::write_dataset(&a.out, a.frames, a.seed, mix, &sensor, |i| {
+        prog.set(i as u64, "")
+    })
+    .map_err(lidar_err)?;
+    let secs = prog.finish();
+    let urban = m.frames.iter().filter(|f| f.1 == SceneKind::Urban).count();
+    println!(
+        "wrote {} synthetic frames ({} urban, {} highway) to {} in {:.1} s (seed {})",
+        m.frames.len(),
+        urban,
+        m.frames.len() - urban,
+        a.out.display(),
+        secs,
+        a.seed
+    );
+    Ok(())
+}
+
+fn scan_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let d = if dir.join("velodyne").is_dir() {
+        dir.join("velodyne")
+    } else {
+        dir.to_path_buf()
+    };
+    let mut v: Vec<PathBuf> = std::fs::read_dir(&d)
+        .with_context(|| format!("{}: cannot list", d.display()))
+        .map_err(bad_input)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file() && cloud::is_cloud_file(p))
+        .collect();
+    v.sort();
+    if v.is_empty() {
+        return Err(bad_input(anyhow::anyhow!(
+            "{}: no .bin, .pcd or .csv scans",
+            d.display()
+        )));
+    }
+    Ok(v)
+}
+
+fn curbs_csv(curbs: &[CurbPoint]) -> String {
+    let mut s = String::from("x,y,z,ring,height_above_road_m\n");
+    for c in curbs {
+        s.push_str(&format!(
+            "{:.4},{:.4},{:.4},{},{:.4}\n",
+            c.x, c.y, c.z, c.ring, c.height_above_road_m
+        ));
+    }
+    s
+}
+
+fn detect(a: DetectArgs) -> anyhow::Result<()> {
+    let table = table(&a.sensor)?;
+    let p = params(&a.sensor)?;
+    let fit = curb_lidar::profile::default_fit(&p.profile).map_err(lidar_err)?;
+    let m = method(a.method);
+    let many = a.input.is_dir();
+    let files = if many {
+        scan_files(&a.input)?
+    } else {
+        vec![a.input.clone()]
+    };
+    for dir in [&a.out, &a.plot].into_iter().flatten().filter(|_| many) {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("{}: cannot create", dir.display()))?;
+    }
+    let mut total = 0usize;
+    for f in &files {
+        let c = cloud::read_cloud(f, &table).map_err(lidar_err)?;
+        let t0 = Instant::now();
+        let d = pipeline::detect(&c.points, m, &p, &*fit);
+        let ms = t0.elapsed().as_secs_f64() * 1e3;
+        total += d.curbs.len();
+        let stem = f
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "scan".into());
+        let csv = curbs_csv(&d.curbs);
+        match (&a.out, many) {
+            (Some(o), true) => write(&o.join(format!("{stem}.csv")), &csv)?,
+            (Some(o), false) => write(o, &csv)?,
+            (None, false) => print!("{csv}"),
+            (None, true) => {}
+        }
+        if let Some(pl) = &a.plot {
+            let path = if many {
+                pl.join(format!("{stem}.png"))
+            } else {
+                pl.clone()
+            };
+            let title = format!(
+                "{} — {} curb points ({})",
+                f.display(),
+                d.curbs.len(),
+                m.name()
+            );
+            let bev = Bev {
+                points: &c.points,
+                obstacle: &d.obstacle,
+                truth: &[],
+                curbs: &d.curbs,
+                correct: &[],
+                title: &title,
+                extent_m: 40.0,
+            };
+            plot::bev_png(&path, &bev, 900).map_err(lidar_err)?;
+        }
+        let msg = format!(
+            "{}: {} points ({} NaN skipped, rings {}), {} curb points, {}/{} segments reliable, {:.1} ms ({})",
+            f.display(),
+            c.points.len(),
+            c.skipped_nan,
+            if c.ring_from_file {
+                "from file"
+            } else {
+                "from elevation"
+            },
+            d.curbs.len(),
+            d.reliable_segments,
+            d.segments,
+            ms,
+            m.name()
+        );
+        if many || a.out.is_some() {
+            println!("{msg}")
+        } else {
+            eprintln!("{msg}")
+        }
+    }
+    if many {
+        println!("{} scans, {} curb points", files.len(), total);
+    }
+    Ok(())
+}
+
+fn write(path: &Path, text: &str) -> anyhow::Result<()> {
+    cloud::write_atomic(path, text.as_bytes()).map_err(anyhow::Error::new)
+}
+
+#[derive(Default)]
+struct Tally {
+    frames: usize,
+    igpr: Counts,
+    ransac: Counts,
+}
+
+fn evaluate(a: EvalArgs) -> anyhow::Result<()> {
+    let table = table(&a.sensor)?;
+    let p = params(&a.sensor)?;
+    let fit = curb_lidar::profile::default_fit(&p.profile).map_err(lidar_err)?;
+    if !(a.tolerance_m > 0.0 && a.max_range_m > 0.0) {
+        return Err(bad_input(anyhow::anyhow!(
+            "--tolerance-m and --max-range-m must be > 0"
+        )));
+    }
+    let ep = EvalParams {
+        tolerance_m: a.tolerance_m,
+        max_range_m: a.max_range_m,
+        ..EvalParams::default()
+    };
+    let files = scan_files(&a.data)?;
+    let truth_dir = a.data.join("truth");
+    let mut all = Tally::default();
+    let mut by: std::collections::BTreeMap<&'static str, Tally> = Default::default();
+    let (mut pts, mut secs) = (0usize, 0f64);
+    let mut synthetic = true;
+    let mut prog = Progress::new("eval", files.len() as u64);
+    for (k, f) in files.iter().enumerate() {
+        let stem = f
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let tp = truth_dir.join(format!("{stem}.json"));
+        let truth: Truth = sim::read_json(&tp).map_err(lidar_err)?;
+        synthetic &= truth.synthetic;
+        let c = cloud::read_cloud(f, &table).map_err(lidar_err)?;
+        let t0 = Instant::now();
+        let di = pipeline::detect(&c.points, Method::Igpr, &p, &*fit);
+        secs += t0.elapsed().as_secs_f64();
+        pts += c.points.len();
+        let dr = pipeline::detect(&c.points, Method::Ransac, &p, &*fit);
+        let (ci, cr) = (
+            eval::score_frame(&di.curbs, &truth, &ep),
+            eval::score_frame(&dr.curbs, &truth, &ep),
+        );
+        for t in [&mut all, by.entry(truth.scene.name()).or_default()] {
+            t.frames += 1;
+            t.igpr.add(&ci);
+            t.ransac.add(&cr);
+        }
+        if k == 0
+            && let Some(pl) = &a.plot
+        {
+            let correct = eval::correct_mask(&di.curbs, &truth, &ep);
+            let title = format!(
+                "{}{} {} — iGPR: P {:.2} R {:.2} F {:.2}",
+                if truth.synthetic { "synthetic " } else { "" },
+                truth.scene.name(),
+                truth.layout,
+                ci.precision(),
+                ci.recall(),
+                ci.f()
+            );
+            let bev = Bev {
+                points: &c.points,
+                obstacle: &di.obstacle,
+                truth: &truth.polylines,
+                curbs: &di.curbs,
+                correct: &correct,
+                title: &title,
+                extent_m: a.max_range_m,
+            };
+            plot::bev_png(pl, &bev, 900).map_err(lidar_err)?;
+        }
+        prog.set(k as u64 + 1, "");
+    }
+    prog.finish();
+    let pps = if secs > 0.0 { pts as f64 / secs } else { 0.0 };
+    let label = if synthetic {
+        "SYNTHETIC scans (simulated, not real data)"
+    } else {
+        "scans"
+    };
+    println!(
+        "{label}: curb points, correct within {} m of the true curb line; recall over visible ring crossings (found by a correct same-ring detection within {} m); range ≤ {} m; {} frames",
+        a.tolerance_m, ep.recall_radius_m, a.max_range_m, all.frames
+    );
+    println!(
+        "{:<9} {:<7} {:>6} {:>9} {:>7} {:>7}",
+        "scene", "method", "frames", "precision", "recall", "F"
+    );
+    let mut rows = vec![("all", &all)];
+    rows.extend(by.iter().map(|(k, v)| (*k, v)));
+    for (name, t) in &rows {
+        for (mname, c) in [("igpr", &t.igpr), ("ransac", &t.ransac)] {
+            println!(
+                "{:<9} {:<7} {:>6} {:>9.3} {:>7.3} {:>7.3}",
+                name,
+                mname,
+                t.frames,
+                c.precision(),
+                c.recall(),
+                c.f()
+            );
+        }
+    }
+    let threads = rayon::current_num_threads();
+    println!(
+        "iGPR detect: {:.0} points/s, {:.1} ms/frame ({} threads, {} build)",
+        pps,
+        if all.frames > 0 {
+            secs * 1e3 / all.frames as f64
+        } else {
+            0.0
+        },
+        threads,
+        if cfg!(debug_assertions) {
+            "dev-profile"
+        } else {
+            "release"
+        }
+    );
+    if let Some(j) = &a.json {
+        let by_scene: serde_json::Map<String, serde_json::Value> = by
+            .iter()
+            .map(|(k, t)| ((*k).to_string(), serde_json::json!({"igpr": t.igpr.to_json(), "ransac": t.ransac.to_json(), "frames": t.frames})))
+            .collect();
+        let v = serde_json::json!({
+            "synthetic": synthetic,
+            "note": if synthetic { "numbers from simulated scans (curbfuse lidar simulate), not real data" } else { "" },
+            "tolerance_m": a.tolerance_m,
+            "max_range_m": a.max_range_m,
+            "recall_radius_m": ep.recall_radius_m,
+            "igpr": all.igpr.to_json(),
+            "ransac": all.ransac.to_json(),
+            "by_scene": by_scene,
+            "frames": all.frames,
+            "points_per_s": pps,
+            "threads": threads,
+            "profile": if cfg!(debug_assertions) { "dev" } else { "release" },
+        });
+        let s = serde_json::to_string_pretty(&v)?;
+        write(j, &s)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,278 @@
+//! Camera augmentation on the 225×225 gray `u8` frame: one inverse-mapped affine warp (rotation,
+//! shift, zoom, shear; bilinear, edges replicated), then brightness/contrast through a lookup
+//! table, then an optional Gaussian blur. Seeded by the caller's RNG, so the same seed gives the
+//! same frame. Leddar inputs are never augmented.
+//!
+//! | Name | Default | Purpose | Range |
+//! |---|---|---|---|
+//! | `enabled` | true | master switch | bool |
+//! | `rotation_deg` | 10 | rotation drawn in ±value, degrees | [0, 180] |
+//! | `shift_frac` | 0.1 | shift in ±value × 225 px, each axis | [0, 0.5] |
+//! | `zoom` | 0.1 | scale drawn in [1 − value, 1 + value] | [0, 0.9] |
+//! | `shear_deg` | 5 | horizontal shear in ±value, degrees | [0, 45] |
+//! | `brightness` | 0.2 | offset in ±value × 255 | [0, 1] |
+//! | `contrast` | 0.2 | gain about mid-gray in [1 − value, 1 + value] | [0, 1] |
+//! | `blur_prob` | 0.2 | probability of a blur | [0, 1] |
+//! | `blur_sigma_max` | 1.5 | blur σ drawn in [0.3, value], pixels | [0.3, 10] |
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::preprocess::IMAGE_SIZE;
+
+/// Camera augmentation parameters (see the module table).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AugmentConfig {
+    /// Master switch; `false` copies frames unchanged.
+    pub enabled: bool,
+    /// Largest rotation, degrees (drawn in ±value).
+    pub rotation_deg: f32,
+    /// Largest shift as a fraction of the side (drawn in ±value per axis).
+    pub shift_frac: f32,
+    /// Largest relative zoom (scale drawn in [1 − zoom, 1 + zoom]).
+    pub zoom: f32,
+    /// Largest horizontal shear, degrees (drawn in ±value).
+    pub shear_deg: f32,
+    /// Largest brightness offset as a fraction of 255 (drawn in ±value).
+    pub brightness: f32,
+    /// Largest relative contrast change (gain drawn in [1 − value, 1 + value]).
+    pub contrast: f32,
+    /// Probability of a Gaussian blur.
+    pub blur_prob: f32,
+    /// Largest blur σ, pixels.
+    pub blur_sigma_max: f32,
+}
+
+impl Default for AugmentConfig {
+    fn default() -> Self {
+        AugmentConfig {
+            enabled: true,
+            rotation_deg: 10.0,
+            shift_frac: 0.1,
+            zoom: 0.1,
+            shear_deg: 5.0,
+            brightness: 0.2,
+            contrast: 0.2,
+            blur_prob: 0.2,
+            blur_sigma_max: 1.5,
+        }
+    }
+}
+
+/// Smallest blur σ drawn, pixels.
+const BLUR_SIGMA_MIN: f32 = 0.3;
+
+impl AugmentConfig {
+    /// No augmentation at all.
+    pub fn disabled() -> Self {
+        AugmentConfig {
+            enabled: false,
+            ..Default::default()
+        }
+    }
+
+    /// Check every field against its range (`Err` names the field).
+    pub fn check(&self) -> std::result::Result<(), String> {
+        let ranges = [
+            ("rotation_deg", self.rotation_deg, 0.0, 180.0),
+            ("shift_frac", self.shift_frac, 0.0, 0.5),
+            ("zoom", self.zoom, 0.0, 0.9),
+            ("shear_deg", self.shear_deg, 0.0, 45.0),
+            ("brightness", self.brightness, 0.0, 1.0),
+            ("contrast", self.contrast, 0.0, 1.0),
+            ("blur_prob", self.blur_prob, 0.0, 1.0),
+            ("blur_sigma_max", self.blur_sigma_max, BLUR_SIGMA_MIN, 10.0),
+        ];
+        for (name, v, lo, hi) in ranges {
+            if !(v.is_finite() && v >= lo && v <= hi) {
+                return Err(format!("augment.{name} must be in [{lo}, {hi}], got {v}"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Augment one 225×225 frame `src` into `dst` (both 225·225 bytes). Draws a fixed number of
+    /// values from `rng` per call regardless of the outcome, so streams stay aligned.
+    pub fn apply<R: Rng + ?Sized>(&self, src: &[u8], dst: &mut [u8], rng: &mut R) {
+        let n = IMAGE_SIZE;
+        debug_assert_eq!(src.len(), n * n);
+        debug_assert_eq!(dst.len(), n * n);
+        if !self.enabled || src.len() != n * n || dst.len() != n * n {
+            let k = src.len().min(dst.len());
+            dst[..k].copy_from_slice(&src[..k]);
+            return;
+        }
+        let mut sym = |m: f32| m * rng.random_range(-1.0f32..=1.0);
+        let rot = sym(self.rotation_deg).to_radians();
+        let shear = sym(self.shear_deg).to_radians();
+        let scale = 1.0 + sym(self.zoom);
+        let tx = sym(self.shift_frac) * n as f32;
+        let ty = sym(self.shift_frac) * n as f32;
+        let bright = sym(self.brightness) * 255.0;
+        let gain = 1.0 + sym(self.contrast);
+        let blur_draw: f32 = rng.random();
+        let sigma_u: f32 = rng.random();
+
+        // Forward map (about the centre): p' = R · Sh · S · p + t. Inverse: p = M⁻¹ (p' − t).
+        let (s, c) = rot.sin_cos();
+        let k = shear.tan();
+        // R · Sh where Sh = [[1, k], [0, 1]], then times scale.
+        let m = [
+            [c * scale, (c * k - s) * scale],
+            [s * scale, (s * k + c) * scale],
+        ];
+        let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
+        let inv = if det.abs() > 1e-6 {
+            [
+                [m[1][1] / det, -m[0][1] / det],
+                [-m[1][0] / det, m[0][0] / det],
+            ]
+        } else {
+            [[1.0, 0.0], [0.0, 1.0]]
+        };
+        warp_bilinear(src, dst, n, inv, tx, ty);
+
+        let mut lut = [0u8; 256];
+        for (v, o) in lut.iter_mut().enumerate() {
+            let x = (v as f32 - 127.5) * gain + 127.5 + bright;
+            *o = x.round().clamp(0.0, 255.0) as u8;
+        }
+        for p in dst.iter_mut() {
+            *p = lut[*p as usize];
+        }
+
+        if blur_draw < self.blur_prob {
+            let sigma = BLUR_SIGMA_MIN + sigma_u * (self.blur_sigma_max - BLUR_SIGMA_MIN);
+            if let Some(img) = image::GrayImage::from_raw(n as u32, n as u32, dst.to_vec()) {
+                let b = imageproc::filter::gaussian_blur_f32(&img, sigma.max(BLUR_SIGMA_MIN));
+                dst.copy_from_slice(b.as_raw());
+            }
+        }
+    }
+}
+
+/// `dst(x, y) = src(inv · ((x, y) − centre − t) + centre)`, bilinear, edges replicated.
+fn warp_bilinear(src: &[u8], dst: &mut [u8], n: usize, inv: [[f32; 2]; 2], tx: f32, ty: f32) {
+    let cen = (n as f32 - 1.0) / 2.0;
+    let maxc = (n - 1) as f32;
+    for y in 0..n {
+        let v = y as f32 - cen - ty;
+        // Source coordinates at x = 0, then step by the first column of `inv` per pixel.
+        let u0 = -cen - tx;
+        let mut sx = inv[0][0] * u0 + inv[0][1] * v + cen;
+        let mut sy = inv[1][0] * u0 + inv[1][1] * v + cen;
+        let row = &mut dst[y * n..(y + 1) * n];
+        for o in row.iter_mut() {
+            let fx = sx.clamp(0.0, maxc);
+            let fy = sy.clamp(0.0, maxc);
+            let x0 = fx as usize;
+            let y0 = fy as usize;
+            let x1 = (x0 + 1).min(n - 1);
+            let y1 = (y0 + 1).min(n - 1);
+            let ax = fx - x0 as f32;
+            let ay = fy - y0 as f32;
+            let p00 = src[y0 * n + x0] as f32;
+            let p01 = src[y0 * n + x1] as f32;
+            let p10 = src[y1 * n + x0] as f32;
+            let p11 = src[y1 * n + x1] as f32;
+            let top = p00 + (p01 - p00) * ax;
+            let bot = p10 + (p11 - p10) * ax;
+            *o = (top + (bot - top) * ay + 0.5) as u8;
+            sx += inv[0][0];
+            sy += inv[1][0];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    fn frame() -> Vec<u8> {
+        (0..IMAGE_SIZE * IMAGE_SIZE)
+            .map(|i| ((i % IMAGE_SIZE) * 255 / IMAGE_SIZE) as u8)
+            .collect()
+    }
+
+    #[test]
+    fn identity_when_all_ranges_zero() {
+        let cfg = AugmentConfig {
+            rotation_deg: 0.0,
+            shift_frac: 0.0,
+            zoom: 0.0,
+            shear_deg: 0.0,
+            brightness: 0.0,
+            contrast: 0.0,
+            blur_prob: 0.0,
+            ..Default::default()
+        };
+        let src = frame();
+        let mut dst = vec![0; src.len()];
+        cfg.apply(&src, &mut dst, &mut ChaCha8Rng::seed_from_u64(1));
+        assert_eq!(src, dst);
+    }
+
+    #[test]
+    fn seeded_deterministic_and_changes_the_frame() {
+        let cfg = AugmentConfig {
+            blur_prob: 1.0,
+            ..Default::default()
+        };
+        let src = frame();
+        let mut a = vec![0; src.len()];
+        let mut b = vec![0; src.len()];
+        let mut c = vec![0; src.len()];
+        cfg.apply(&src, &mut a, &mut ChaCha8Rng::seed_from_u64(5));
+        cfg.apply(&src, &mut b, &mut ChaCha8Rng::seed_from_u64(5));
+        cfg.apply(&src, &mut c, &mut ChaCha8Rng::seed_from_u64(6));
+        assert_eq!(a, b);
+        assert_ne!(a, src);
+        assert_ne!(a, c);
+    }
+
+    #[test]
+    fn pure_shift_moves_pixels() {
+        let cfg = AugmentConfig {
+            rotation_deg: 0.0,
+            zoom: 0.0,
+            shear_deg: 0.0,
+            brightness: 0.0,
+            contrast: 0.0,
+            blur_prob: 0.0,
+            shift_frac: 0.1,
+            ..Default::default()
+        };
+        let mut src = vec![0u8; IMAGE_SIZE * IMAGE_SIZE];
+        src[112 * IMAGE_SIZE + 112] = 255;
+        let mut dst = vec![0; src.len()];
+        cfg.apply(&src, &mut dst, &mut ChaCha8Rng::seed_from_u64(9));
+        let sum: u32 = dst.iter().map(|&p| p as u32).sum();
+        assert!((200..=300).contains(&sum), "mass kept under a shift: {sum}");
+        assert_eq!(dst[112 * IMAGE_SIZE + 112], 0, "the bright pixel moved");
+    }
+
+    #[test]
+    fn check_rejects_out_of_range() {
+        assert!(AugmentConfig::default().check().is_ok());
+        let bad = AugmentConfig {
+            blur_prob: 1.5,
+            ..Default::default()
+        };
+        assert!(bad.check().is_err_and(|e| e.contains("blur_prob")));
+        let bad = AugmentConfig {
+            rotation_deg: f32::NAN,
+            ..Default::default()
+        };
+        assert!(bad.check().is_err());
+    }
+
+    #[test]
+    fn toml_unknown_key_is_an_error() {
+        let ok: Result<AugmentConfig, _> = toml::from_str("rotation_deg = 3.0");
+        assert!(ok.is_ok_and(|c| c.rotation_deg == 3.0 && c.zoom == 0.1));
+        let bad: Result<AugmentConfig, _> = toml::from_str("rotate = 3.0");
+        assert!(bad.is_err());
+    }
+}

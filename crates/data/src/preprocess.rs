@@ -1,0 +1,231 @@
+//! The ONE preprocessing implementation. Training (through the frame cache), tract inference and
+//! evaluation all call these functions, so the device sees exactly what the model was trained on.
+//!
+//! Image: decode → RGB8 (alpha dropped, 16-bit scaled to 8-bit by the `image` crate) → gray
+//! `round(0.299 R + 0.587 G + 0.114 B)` (ITU-R BT.601 luma) → resize to 225×225 with a
+//! triangle (bilinear) filter, aspect ratio not kept → [`GrayFrame`] (`u8`, what the cache
+//! stores) → `f32` value `(p / 255 − mean) / std` (defaults mean 0.5, std 0.5, so [−1, 1]).
+//!
+//! Leddar: each channel distance `d` in metres, no echo → `no_echo_fill_m`; then
+//! `(min(d, clip_m) − offset_m) / scale_m`.
+use std::path::Path;
+
+use image::{DynamicImage, GrayImage, imageops::FilterType};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::spec::LeddarDistances;
+
+/// Side of the square model image, pixels.
+pub const IMAGE_SIZE: usize = 225;
+/// Pixels in one model image (225 × 225).
+pub const IMAGE_PIXELS: usize = IMAGE_SIZE * IMAGE_SIZE;
+/// Number of Leddar M16 channels.
+pub const N_CHANNELS: usize = 16;
+/// Version of the preprocessing below; bump when any step changes (it keys the frame cache and
+/// is written into the model metadata).
+pub const PREPROCESS_VERSION: u32 = 1;
+
+/// A preprocessed camera frame: 225×225 gray, row-major, `u8`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct GrayFrame(pub Vec<u8>);
+
+/// Image normalization parameters (the steps before them are fixed, see the module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImagePreprocess {
+    /// Subtracted after scaling to [0, 1].
+    pub mean: f32,
+    /// Divisor after subtracting the mean (> 0).
+    pub std: f32,
+}
+
+impl Default for ImagePreprocess {
+    fn default() -> Self {
+        ImagePreprocess {
+            mean: 0.5,
+            std: 0.5,
+        }
+    }
+}
+
+/// Leddar normalization parameters (metres).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LeddarPreprocess {
+    /// Value a no-echo channel takes before clipping, metres.
+    pub no_echo_fill_m: f32,
+    /// Distances are clipped to at most this, metres (> 0).
+    pub clip_m: f32,
+    /// Subtracted after clipping, metres.
+    pub offset_m: f32,
+    /// Divisor after subtracting the offset, metres (> 0).
+    pub scale_m: f32,
+}
+
+impl Default for LeddarPreprocess {
+    fn default() -> Self {
+        LeddarPreprocess {
+            no_echo_fill_m: 6.0,
+            clip_m: 6.0,
+            offset_m: 1.5,
+            scale_m: 1.5,
+        }
+    }
+}
+
+/// Both preprocessing parameter sets; recorded in the run config and in the model metadata.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Preprocess {
+    /// Camera image normalization.
+    pub image: ImagePreprocess,
+    /// Leddar normalization.
+    pub leddar: LeddarPreprocess,
+}
+
+impl ImagePreprocess {
+    /// Check the parameters (std finite and > 0, mean finite).
+    pub fn check(&self) -> std::result::Result<(), String> {
+        if !(self.std.is_finite() && self.std > 0.0) {
+            return Err(format!("image std must be > 0, got {}", self.std));
+        }
+        if !self.mean.is_finite() {
+            return Err(format!("image mean must be finite, got {}", self.mean));
+        }
+        Ok(())
+    }
+
+    /// Normalize a gray frame into `out` (length 225·225, row-major: the [1,225,225] slice of
+    /// one frame in the model's [N,1,225,225] input).
+    pub fn normalize_into(&self, frame: &[u8], out: &mut [f32]) {
+        debug_assert_eq!(frame.len(), out.len());
+        let a = 1.0 / (255.0 * self.std);
+        let b = -self.mean / self.std;
+        for (o, &p) in out.iter_mut().zip(frame) {
+            *o = p as f32 * a + b;
+        }
+    }
+
+    /// Normalize a gray frame into a new vector of 225·225 values.
+    pub fn normalize(&self, frame: &GrayFrame) -> Vec<f32> {
+        let mut out = vec![0.0; frame.0.len()];
+        self.normalize_into(&frame.0, &mut out);
+        out
+    }
+}
+
+impl LeddarPreprocess {
+    /// Check the parameters (clip and scale > 0, everything finite).
+    pub fn check(&self) -> std::result::Result<(), String> {
+        for (name, v) in [
+            ("no_echo_fill_m", self.no_echo_fill_m),
+            ("clip_m", self.clip_m),
+            ("offset_m", self.offset_m),
+            ("scale_m", self.scale_m),
+        ] {
+            if !v.is_finite() {
+                return Err(format!("leddar {name} must be finite, got {v}"));
+            }
+        }
+        if self.clip_m <= 0.0 || self.scale_m <= 0.0 {
+            return Err("leddar clip_m and scale_m must be > 0".into());
+        }
+        Ok(())
+    }
+
+    /// The model's 16 Leddar inputs for one frame (channel 1 first).
+    pub fn apply(&self, d: &LeddarDistances) -> [f32; N_CHANNELS] {
+        let mut out = [0.0; N_CHANNELS];
+        for (o, v) in out.iter_mut().zip(d) {
+            let m = v.unwrap_or(self.no_echo_fill_m).min(self.clip_m);
+            *o = (m - self.offset_m) / self.scale_m;
+        }
+        out
+    }
+}
+
+/// Decode an image file (PNG or JPEG; format detected from the content) and reduce it to the
+/// model's gray 225×225 frame. Corrupt, truncated or 0×0 images are [`Error::Image`].
+pub fn load_gray_frame(path: &Path) -> Result<GrayFrame> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    decode_gray_frame(&bytes, path)
+}
+
+/// [`load_gray_frame`] on bytes already in memory; `path` only names the source in errors.
+pub fn decode_gray_frame(bytes: &[u8], path: &Path) -> Result<GrayFrame> {
+    let img = image::load_from_memory(bytes).map_err(|e| Error::Image {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    if img.width() == 0 || img.height() == 0 {
+        return Err(Error::Image {
+            path: path.to_path_buf(),
+            message: format!("image is {}×{}", img.width(), img.height()),
+        });
+    }
+    Ok(gray_frame(&img))
+}
+
+/// Gray conversion (BT.601) and bilinear resize to 225×225 of a decoded image.
+pub fn gray_frame(img: &DynamicImage) -> GrayFrame {
+    let gray: GrayImage = match img {
+        DynamicImage::ImageLuma8(g) => g.clone(),
+        other => {
+            let rgb = other.to_rgb8();
+            let (w, h) = rgb.dimensions();
+            let data = rgb
+                .pixels()
+                .map(|p| {
+                    let [r, g, b] = p.0;
+                    (0.299 * r as f32 + 0.587 * g as f32 + 0.114 * b as f32).round() as u8
+                })
+                .collect();
+            // Dimensions match the buffer by construction.
+            GrayImage::from_raw(w, h, data).unwrap_or_else(|| GrayImage::new(w, h))
+        }
+    };
+    let side = IMAGE_SIZE as u32;
+    let resized = if gray.dimensions() == (side, side) {
+        gray
+    } else {
+        image::imageops::resize(&gray, side, side, FilterType::Triangle)
+    };
+    GrayFrame(resized.into_raw())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gray_uses_bt601_and_resizes() {
+        let img = image::RgbImage::from_pixel(40, 30, image::Rgb([200, 100, 50]));
+        let f = gray_frame(&DynamicImage::ImageRgb8(img));
+        assert_eq!(f.0.len(), IMAGE_PIXELS);
+        let expect = (0.299f32 * 200.0 + 0.587 * 100.0 + 0.114 * 50.0).round() as u8;
+        assert!(f.0.iter().all(|&p| p == expect));
+    }
+
+    #[test]
+    fn normalize_maps_to_minus_one_one() {
+        let p = ImagePreprocess::default();
+        let mut out = [0.0f32; 3];
+        p.normalize_into(&[0, 255, 128], &mut out);
+        assert!((out[0] + 1.0).abs() < 1e-6);
+        assert!((out[1] - 1.0).abs() < 1e-6);
+        assert!(out[2].abs() < 0.01);
+    }
+
+    #[test]
+    fn leddar_no_echo_is_filled_not_zero() {
+        let p = LeddarPreprocess::default();
+        let mut d: LeddarDistances = [Some(1.5); N_CHANNELS];
+        d[3] = None;
+        d[4] = Some(40.0);
+        let v = p.apply(&d);
+        assert_eq!(v[0], 0.0);
+        assert_eq!(v[3], (6.0 - 1.5) / 1.5);
+        assert_eq!(v[4], v[3]);
+    }
+}

@@ -1,0 +1,34 @@
+//! Iterative Gaussian process regression (iGPR) after "Curb Detection and Mapping via Robust
+//! Iterative Gaussian Process Regression": an exact 1-D GP ([`gp`]), hyper-parameter learning
+//! ([`optimize`]), the robust iterative loop ([`igpr`]), Leddar M16 curb features ([`leddar`])
+//! and a feature-based baseline classifier ([`baseline`]).
+//!
+//! ```
+//! use curb_igpr::{IgprParams, Theta};
+//! let x: Vec<f64> = (0..16).map(|i| 0.5 + 0.07 * i as f64).collect();
+//! let mut y: Vec<f64> = x.iter().map(|_| 0.0).collect();
+//! y[5] = 0.4; // a spurious return
+//! let fit = IgprParams::default()
+//!     .fixed_theta(Theta::new(0.05, 1.0, 0.01))
+//!     .check()?
+//!     .fit(&x, &y)?;
+//! assert!(!fit.inliers[5]);
+//! let (mean, var) = fit.predict(&[1.0]);
+//! assert!(mean[0].abs() < 0.02 && var[0] > 0.0);
+//! Ok::<(), curb_igpr::Error>(())
+//! ```
+
+pub mod baseline;
+pub mod error;
+pub mod gp;
+pub mod igpr;
+pub mod leddar;
+pub mod optimize;
+pub mod robust;
+
+pub use baseline::{BaselineModel, baseline_predict};
+pub use error::{Error, Result};
+pub use gp::{GpFit, GpParams, GpValidParams, Theta, ThetaBounds, log_marginal_likelihood};
+pub use igpr::{IgprFit, IgprParams, IgprValidParams, InitialSet, PriorMean, Profile};
+pub use leddar::{FeatureExtractor, LeddarFeatures, LeddarParams, leddar_points};
+pub use optimize::{OptimizeReport, Optimizer};

@@ -1,0 +1,317 @@
+//! The model I/O contract's metadata: what an exported `.onnx` carries in `metadata_props` (and
+//! repeats in the `model.json` sidecar) so a device runs the exact preprocessing the model was
+//! trained with. The exporter in curb-model writes it through [`ModelMeta::to_props`]; this
+//! crate reads it back through [`ModelMeta::from_props`] and refuses what it does not understand.
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use curb_data::{ImagePreprocess, LeddarPreprocess, Preprocess};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// Version of the model I/O contract this crate reads and the exporter writes.
+pub const MODEL_IO_VERSION: u32 = 1;
+
+/// Graph input name of the camera tensor, f32 `[N, 1, 225, 225]`.
+pub const IMAGE_INPUT: &str = "image";
+/// Graph input name of the Leddar tensor, f32 `[N, 16]`.
+pub const LEDDAR_INPUT: &str = "leddar";
+/// Graph output name of the logits, f32 `[N, 2]` (class order in `class_names`).
+pub const LOGITS_OUTPUT: &str = "logits";
+/// Name of the symbolic batch axis.
+pub const BATCH_DIM: &str = "batch";
+
+/// Metadata keys, in the order they are written.
+pub const KEYS: [&str; 9] = [
+    "curbfuse_version",
+    "dataset_spec_version",
+    "model_io_version",
+    "class_names",
+    "image_preprocessing",
+    "leddar_preprocessing",
+    "preprocess_version",
+    "branches",
+    "run_id",
+];
+
+/// Which sensor branches a model uses (and therefore which graph inputs it has).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Branches {
+    /// Camera and Leddar: inputs `image` and `leddar`.
+    Fusion,
+    /// Camera only: input `image`.
+    Camera,
+    /// Leddar only: input `leddar`.
+    Leddar,
+}
+
+impl Branches {
+    /// Whether the model reads the camera image.
+    pub fn uses_image(self) -> bool {
+        matches!(self, Branches::Fusion | Branches::Camera)
+    }
+
+    /// Whether the model reads the Leddar distances.
+    pub fn uses_leddar(self) -> bool {
+        matches!(self, Branches::Fusion | Branches::Leddar)
+    }
+
+    /// The spelling used in metadata and configs (`fusion`, `camera`, `leddar`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Branches::Fusion => "fusion",
+            Branches::Camera => "camera",
+            Branches::Leddar => "leddar",
+        }
+    }
+
+    /// Parse [`Branches::as_str`]'s spelling.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "fusion" => Some(Branches::Fusion),
+            "camera" => Some(Branches::Camera),
+            "leddar" => Some(Branches::Leddar),
+            _ => None,
+        }
+    }
+
+    /// The graph input names in order (`image` before `leddar`).
+    pub fn input_names(self) -> &'static [&'static str] {
+        match self {
+            Branches::Fusion => &[IMAGE_INPUT, LEDDAR_INPUT],
+            Branches::Camera => &[IMAGE_INPUT],
+            Branches::Leddar => &[LEDDAR_INPUT],
+        }
+    }
+}
+
+impl std::fmt::Display for Branches {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// The contract metadata of one exported model (`model.json` has exactly these fields).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelMeta {
+    /// curbfuse version that exported the model.
+    pub curbfuse_version: String,
+    /// walker-dataset spec version of the training data.
+    pub dataset_spec_version: u32,
+    /// Model I/O contract version ([`MODEL_IO_VERSION`]).
+    pub model_io_version: u32,
+    /// Class names in logit order (`["negative", "positive"]`).
+    pub class_names: Vec<String>,
+    /// Camera normalization (the fixed steps before it are curb-data's, see `preprocess_version`).
+    pub image_preprocessing: ImagePreprocess,
+    /// Leddar normalization, metres.
+    pub leddar_preprocessing: LeddarPreprocess,
+    /// curb-data's `PREPROCESS_VERSION` at export (gray conversion, resize filter, 225×225).
+    pub preprocess_version: u32,
+    /// Which branches the model uses.
+    pub branches: Branches,
+    /// Training run id (run directory name), empty when unknown.
+    pub run_id: String,
+}
+
+impl ModelMeta {
+    /// Metadata for a model trained now with `preprocess` and `branches`.
+    pub fn new(
+        curbfuse_version: &str,
+        preprocess: Preprocess,
+        branches: Branches,
+        run_id: &str,
+    ) -> Self {
+        ModelMeta {
+            curbfuse_version: curbfuse_version.to_string(),
+            dataset_spec_version: curb_data::SPEC_VERSION,
+            model_io_version: MODEL_IO_VERSION,
+            class_names: curb_data::Label::CLASS_NAMES
+                .iter()
+                .map(|s| s.to_string())
+                .collect(),
+            image_preprocessing: preprocess.image,
+            leddar_preprocessing: preprocess.leddar,
+            preprocess_version: curb_data::preprocess::PREPROCESS_VERSION,
+            branches,
+            run_id: run_id.to_string(),
+        }
+    }
+
+    /// Both preprocessing parameter sets.
+    pub fn preprocess(&self) -> Preprocess {
+        Preprocess {
+            image: self.image_preprocessing,
+            leddar: self.leddar_preprocessing,
+        }
+    }
+
+    /// The `metadata_props` entries (key, value): numbers as decimal text, structured values
+    /// as compact JSON.
+    pub fn to_props(&self) -> Vec<(String, String)> {
+        let json = |v: serde_json::Result<String>| v.unwrap_or_default();
+        let values = [
+            self.curbfuse_version.clone(),
+            self.dataset_spec_version.to_string(),
+            self.model_io_version.to_string(),
+            json(serde_json::to_string(&self.class_names)),
+            json(serde_json::to_string(&self.image_preprocessing)),
+            json(serde_json::to_string(&self.leddar_preprocessing)),
+            self.preprocess_version.to_string(),
+            self.branches.as_str().to_string(),
+            self.run_id.clone(),
+        ];
+        KEYS.iter().map(|k| k.to_string()).zip(values).collect()
+    }
+
+    /// Read and check the metadata from `metadata_props` entries of the model at `path`.
+    /// Refuses missing keys, unparsable values, an unknown `model_io_version` or
+    /// `preprocess_version`, and class names other than `["negative", "positive"]`.
+    pub fn from_props(props: &BTreeMap<String, String>, path: &Path) -> Result<Self> {
+        let err = |key: &str, message: String| Error::Metadata {
+            path: path.to_path_buf(),
+            key: key.to_string(),
+            message,
+        };
+        let get = |key: &str| -> Result<&str> {
+            props.get(key).map(String::as_str).ok_or_else(|| {
+                err(
+                    key,
+                    "missing (not a curbfuse export, or exported by a version that wrote no \
+                     contract metadata)"
+                        .into(),
+                )
+            })
+        };
+        let int = |key: &str| -> Result<u32> {
+            let v = get(key)?;
+            v.trim()
+                .parse()
+                .map_err(|_| err(key, format!("expected an integer, got `{v}`")))
+        };
+        fn json<T: serde::de::DeserializeOwned>(
+            v: &str,
+            key: &str,
+            err: &dyn Fn(&str, String) -> Error,
+        ) -> Result<T> {
+            serde_json::from_str(v).map_err(|e| err(key, format!("bad JSON `{v}`: {e}")))
+        }
+
+        let model_io_version = int("model_io_version")?;
+        if model_io_version != MODEL_IO_VERSION {
+            return Err(err(
+                "model_io_version",
+                format!(
+                    "version {model_io_version} is not understood by this curbfuse (it reads \
+                     version {MODEL_IO_VERSION}); use a matching curbfuse or re-export the model"
+                ),
+            ));
+        }
+        let preprocess_version = int("preprocess_version")?;
+        if preprocess_version != curb_data::preprocess::PREPROCESS_VERSION {
+            return Err(err(
+                "preprocess_version",
+                format!(
+                    "preprocessing version {preprocess_version} differs from this curbfuse's \
+                     ({}); the model would see different inputs than in training",
+                    curb_data::preprocess::PREPROCESS_VERSION
+                ),
+            ));
+        }
+        let class_names: Vec<String> = json(get("class_names")?, "class_names", &err)?;
+        if class_names != curb_data::Label::CLASS_NAMES {
+            return Err(err(
+                "class_names",
+                format!("expected [\"negative\", \"positive\"], got {class_names:?}"),
+            ));
+        }
+        let image_preprocessing: ImagePreprocess =
+            json(get("image_preprocessing")?, "image_preprocessing", &err)?;
+        image_preprocessing
+            .check()
+            .map_err(|m| err("image_preprocessing", m))?;
+        let leddar_preprocessing: LeddarPreprocess =
+            json(get("leddar_preprocessing")?, "leddar_preprocessing", &err)?;
+        leddar_preprocessing
+            .check()
+            .map_err(|m| err("leddar_preprocessing", m))?;
+        let b = get("branches")?;
+        let branches = Branches::parse(b).ok_or_else(|| {
+            err(
+                "branches",
+                format!("expected fusion, camera or leddar, got `{b}`"),
+            )
+        })?;
+        Ok(ModelMeta {
+            curbfuse_version: get("curbfuse_version")?.to_string(),
+            dataset_spec_version: int("dataset_spec_version")?,
+            model_io_version,
+            class_names,
+            image_preprocessing,
+            leddar_preprocessing,
+            preprocess_version,
+            branches,
+            run_id: props.get("run_id").cloned().unwrap_or_default(),
+        })
+    }
+
+    /// The `model.json` sidecar text (pretty JSON of this struct).
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).unwrap_or_default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn props(m: &ModelMeta) -> BTreeMap<String, String> {
+        m.to_props().into_iter().collect()
+    }
+
+    #[test]
+    fn props_round_trip() -> Result<()> {
+        let m = ModelMeta::new("0.1.0", Preprocess::default(), Branches::Camera, "exp3");
+        let back = ModelMeta::from_props(&props(&m), Path::new("m.onnx"))?;
+        assert_eq!(back, m);
+        let json: ModelMeta =
+            serde_json::from_str(&m.to_json()).map_err(|e| Error::Input(e.to_string()))?;
+        assert_eq!(json, m);
+        Ok(())
+    }
+
+    #[test]
+    fn refuses_missing_and_unknown_versions() {
+        let m = ModelMeta::new("0.1.0", Preprocess::default(), Branches::Fusion, "");
+        let mut p = props(&m);
+        p.remove("branches");
+        let e = ModelMeta::from_props(&p, Path::new("m.onnx"))
+            .err()
+            .map(|e| e.to_string());
+        assert!(
+            e.as_deref()
+                .is_some_and(|e| e.contains("`branches`") && e.contains("missing")),
+            "{e:?}"
+        );
+
+        let mut p = props(&m);
+        p.insert("model_io_version".into(), "7".into());
+        let e = ModelMeta::from_props(&p, Path::new("m.onnx"))
+            .err()
+            .map(|e| e.to_string());
+        assert!(
+            e.as_deref().is_some_and(|e| e.contains("version 7")),
+            "{e:?}"
+        );
+
+        let mut p = props(&m);
+        p.insert(
+            "image_preprocessing".into(),
+            "{\"mean\":0.5,\"std\":0}".into(),
+        );
+        assert!(ModelMeta::from_props(&p, Path::new("m.onnx")).is_err());
+    }
+}

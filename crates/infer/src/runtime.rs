@@ -1,0 +1,441 @@
+//! Loading an exported model (load → check the contract → optimize once → runnable) and running
+//! it on single frames or batches with tract.
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use curb_data::preprocess::IMAGE_PIXELS;
+use curb_data::{GrayFrame, LeddarDistances, N_CHANNELS, Preprocess};
+use tract_onnx::prelude::multithread::Executor;
+use tract_onnx::prelude::{
+    DatumType, Framework, InferenceModelExt, RunOptions, TDim, TValue, Tensor as TractTensor,
+    TypedFact, TypedRunnableModel, TypedSimpleState, tvec,
+};
+
+use crate::error::{Error, Result};
+use crate::meta::{BATCH_DIM, Branches, IMAGE_INPUT, LOGITS_OUTPUT, ModelMeta};
+
+/// How to run a model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct InferOptions {
+    /// Worker threads for tract's matrix kernels (1 = run on the calling thread, the device
+    /// default).
+    pub threads: usize,
+}
+
+impl Default for InferOptions {
+    fn default() -> Self {
+        InferOptions { threads: 1 }
+    }
+}
+
+/// What a graph input carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum InputKind {
+    Image,
+    Leddar,
+}
+
+/// Model inputs for `n` frames, already preprocessed, in the contract's layout: `image`
+/// `[n, 1, 225, 225]` row-major, `leddar` `[n, 16]`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Batch {
+    n: usize,
+    image: Vec<f32>,
+    leddar: Vec<f32>,
+}
+
+impl Batch {
+    /// An empty batch.
+    pub fn new() -> Self {
+        Batch::default()
+    }
+
+    /// Frames in the batch.
+    pub fn len(&self) -> usize {
+        self.n
+    }
+
+    /// True when the batch holds no frame.
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// Remove every frame (keeps the allocation).
+    pub fn clear(&mut self) {
+        self.n = 0;
+        self.image.clear();
+        self.leddar.clear();
+    }
+
+    /// Append one frame, preprocessing it with `pre` (curb-data's one implementation). A
+    /// branch the model does not use may be `None`; a branch it uses must be given.
+    pub fn push(
+        &mut self,
+        branches: Branches,
+        pre: &Preprocess,
+        image: Option<&GrayFrame>,
+        leddar: Option<&LeddarDistances>,
+    ) -> Result<()> {
+        if branches.uses_image() {
+            let frame = image.ok_or_else(|| {
+                Error::Input(format!("a {branches} model needs a camera image per frame"))
+            })?;
+            if frame.0.len() != IMAGE_PIXELS {
+                return Err(Error::Input(format!(
+                    "gray frame has {} pixels, expected 225×225 = {IMAGE_PIXELS}",
+                    frame.0.len()
+                )));
+            }
+            let start = self.image.len();
+            self.image.resize(start + IMAGE_PIXELS, 0.0);
+            pre.image.normalize_into(&frame.0, &mut self.image[start..]);
+        }
+        if branches.uses_leddar() {
+            let d = leddar.ok_or_else(|| {
+                Error::Input(format!(
+                    "a {branches} model needs 16 Leddar distances per frame"
+                ))
+            })?;
+            self.leddar.extend_from_slice(&pre.leddar.apply(d));
+        }
+        self.n += 1;
+        Ok(())
+    }
+
+    /// Append one frame whose inputs are already normalized (`image` 225·225 values, `leddar`
+    /// 16 values); for tests and tools that feed raw tensors.
+    pub fn push_normalized(
+        &mut self,
+        branches: Branches,
+        image: Option<&[f32]>,
+        leddar: Option<&[f32]>,
+    ) -> Result<()> {
+        if branches.uses_image() {
+            match image {
+                Some(v) if v.len() == IMAGE_PIXELS => self.image.extend_from_slice(v),
+                _ => {
+                    return Err(Error::Input(format!(
+                        "normalized image must have {IMAGE_PIXELS} values"
+                    )));
+                }
+            }
+        }
+        if branches.uses_leddar() {
+            match leddar {
+                Some(v) if v.len() == N_CHANNELS => self.leddar.extend_from_slice(v),
+                _ => {
+                    return Err(Error::Input(format!(
+                        "normalized leddar must have {N_CHANNELS} values"
+                    )));
+                }
+            }
+        }
+        self.n += 1;
+        Ok(())
+    }
+
+    /// The normalized image values, `[n, 1, 225, 225]` row-major (empty for Leddar-only).
+    pub fn image(&self) -> &[f32] {
+        &self.image
+    }
+
+    /// The normalized Leddar values, `[n, 16]` (empty for camera-only).
+    pub fn leddar(&self) -> &[f32] {
+        &self.leddar
+    }
+}
+
+/// An exported model, checked against the contract and optimized once, ready to run.
+#[derive(Debug)]
+pub struct OnnxModel {
+    path: PathBuf,
+    meta: ModelMeta,
+    inputs: Vec<InputKind>,
+    /// `Some(n)` when the graph was exported with a fixed batch size `n` instead of `batch`.
+    fixed_batch: Option<usize>,
+    plan: Arc<TypedRunnableModel>,
+    state: TypedSimpleState,
+    threads: usize,
+}
+
+fn onnx_err(path: &Path, e: impl std::fmt::Debug) -> Error {
+    Error::Onnx {
+        path: path.to_path_buf(),
+        message: format!("{e:?}"),
+    }
+}
+
+fn contract(path: &Path, message: String) -> Error {
+    Error::Contract {
+        path: path.to_path_buf(),
+        message,
+    }
+}
+
+/// Check one fact against `[batch, rest...]` f32; returns the fixed batch size if dim 0 is a
+/// number instead of the `batch` symbol.
+fn check_fact(path: &Path, what: &str, fact: &TypedFact, rest: &[usize]) -> Result<Option<usize>> {
+    let dims: Vec<TDim> = fact.shape.iter().cloned().collect();
+    let want = format!(
+        "[{BATCH_DIM}, {}]",
+        rest.iter()
+            .map(|d| d.to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let shown = format!(
+        "[{}]",
+        dims.iter()
+            .map(|d| d.to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    if fact.datum_type != DatumType::F32 {
+        return Err(contract(
+            path,
+            format!(
+                "{what} has element type {:?}, expected f32",
+                fact.datum_type
+            ),
+        ));
+    }
+    if dims.len() != rest.len() + 1 {
+        return Err(contract(
+            path,
+            format!("{what} has shape {shown}, expected {want}"),
+        ));
+    }
+    for (d, &r) in dims[1..].iter().zip(rest) {
+        if d.to_i64().ok() != Some(r as i64) {
+            return Err(contract(
+                path,
+                format!("{what} has shape {shown}, expected {want}"),
+            ));
+        }
+    }
+    match dims[0].to_i64() {
+        Ok(n) if n >= 1 => Ok(Some(n as usize)),
+        Ok(_) => Err(contract(
+            path,
+            format!("{what} has shape {shown}, expected {want}"),
+        )),
+        Err(_) => Ok(None),
+    }
+}
+
+impl OnnxModel {
+    /// Load `path`, read and check its contract metadata, check its inputs and output against
+    /// the contract, and optimize it once for `opts`.
+    pub fn load(path: &Path, opts: InferOptions) -> Result<Self> {
+        let bytes = std::fs::read(path).map_err(|e| Error::Io {
+            path: path.to_path_buf(),
+            source: e,
+        })?;
+        let onnx = tract_onnx::onnx();
+        let proto = onnx
+            .proto_model_for_read(&mut bytes.as_slice())
+            .map_err(|e| onnx_err(path, e))?;
+        let props: BTreeMap<String, String> = proto
+            .metadata_props
+            .iter()
+            .map(|e| (e.key.clone(), e.value.clone()))
+            .collect();
+        let meta = ModelMeta::from_props(&props, path)?;
+
+        let graph = proto
+            .graph
+            .as_ref()
+            .ok_or_else(|| contract(path, "the file has no graph".into()))?;
+        let initializers: std::collections::HashSet<&str> =
+            graph.initializer.iter().map(|t| t.name.as_str()).collect();
+        let names: Vec<&str> = graph
+            .input
+            .iter()
+            .map(|i| i.name.as_str())
+            .filter(|n| !initializers.contains(n))
+            .collect();
+        let expected = meta.branches.input_names();
+        if names != expected {
+            return Err(contract(
+                path,
+                format!(
+                    "graph inputs are {names:?}; a {} model must have exactly {expected:?}",
+                    meta.branches
+                ),
+            ));
+        }
+        let outs: Vec<&str> = graph.output.iter().map(|o| o.name.as_str()).collect();
+        if outs != [LOGITS_OUTPUT] {
+            return Err(contract(
+                path,
+                format!("graph outputs are {outs:?}; expected [\"{LOGITS_OUTPUT}\"]"),
+            ));
+        }
+
+        let model = onnx
+            .model_for_proto_model(&proto)
+            .map_err(|e| onnx_err(path, e))?;
+        let typed = model.into_typed().map_err(|e| onnx_err(path, e))?;
+        let mut inputs = Vec::new();
+        let mut fixed = None;
+        for (ix, name) in expected.iter().enumerate() {
+            let fact = typed.input_fact(ix).map_err(|e| onnx_err(path, e))?;
+            let (kind, rest): (InputKind, &[usize]) = if *name == IMAGE_INPUT {
+                (InputKind::Image, &[1, 225, 225])
+            } else {
+                (InputKind::Leddar, &[N_CHANNELS])
+            };
+            let f = check_fact(path, &format!("input `{name}`"), fact, rest)?;
+            if let Some(n) = f {
+                if fixed.is_some_and(|m| m != n) {
+                    return Err(contract(path, "inputs disagree on the batch size".into()));
+                }
+                fixed = Some(n);
+            }
+            inputs.push(kind);
+        }
+        let out = typed.output_fact(0).map_err(|e| onnx_err(path, e))?;
+        check_fact(path, "output `logits`", out, &[2])?;
+
+        let threads = opts.threads.max(1);
+        let run_opts = RunOptions {
+            executor: (threads > 1).then(|| Executor::multithread(threads)),
+            ..RunOptions::default()
+        };
+        let plan = typed
+            .into_optimized()
+            .and_then(|m| m.into_runnable_with_options(&run_opts))
+            .map_err(|e| onnx_err(path, e))?;
+        let state = plan.spawn().map_err(|e| onnx_err(path, e))?;
+        Ok(OnnxModel {
+            path: path.to_path_buf(),
+            meta,
+            inputs,
+            fixed_batch: fixed,
+            plan,
+            state,
+            threads,
+        })
+    }
+
+    /// The contract metadata.
+    pub fn meta(&self) -> &ModelMeta {
+        &self.meta
+    }
+
+    /// The branches (which inputs each frame needs).
+    pub fn branches(&self) -> Branches {
+        self.meta.branches
+    }
+
+    /// The preprocessing the model was trained with.
+    pub fn preprocess(&self) -> Preprocess {
+        self.meta.preprocess()
+    }
+
+    /// Worker threads used by tract.
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    /// The model file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Fixed batch size of the graph, `None` when the batch axis is symbolic.
+    pub fn fixed_batch(&self) -> Option<usize> {
+        self.fixed_batch
+    }
+
+    /// The optimized tract plan (for benchmarks and plan dumps).
+    pub fn plan(&self) -> &Arc<TypedRunnableModel> {
+        &self.plan
+    }
+
+    /// Logits `[negative, positive]` of every frame in `batch`.
+    pub fn run(&mut self, batch: &Batch) -> Result<Vec<[f32; 2]>> {
+        let mut out = Vec::with_capacity(batch.n);
+        match self.fixed_batch {
+            None => self.run_chunk(batch, 0, batch.n, batch.n, &mut out)?,
+            Some(size) => {
+                let mut start = 0;
+                while start < batch.n {
+                    let len = size.min(batch.n - start);
+                    self.run_chunk(batch, start, len, size, &mut out)?;
+                    start += len;
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// Logits of one frame, preprocessed with the model's own parameters.
+    pub fn run_frame(
+        &mut self,
+        image: Option<&GrayFrame>,
+        leddar: Option<&LeddarDistances>,
+    ) -> Result<[f32; 2]> {
+        let mut b = Batch::new();
+        b.push(self.branches(), &self.preprocess(), image, leddar)?;
+        let v = self.run(&b)?;
+        v.first()
+            .copied()
+            .ok_or_else(|| Error::Input("model returned no logits".into()))
+    }
+
+    /// Run frames `start..start + len` of `batch`, zero-padded to `padded` frames.
+    fn run_chunk(
+        &mut self,
+        batch: &Batch,
+        start: usize,
+        len: usize,
+        padded: usize,
+        out: &mut Vec<[f32; 2]>,
+    ) -> Result<()> {
+        if len == 0 {
+            return Ok(());
+        }
+        let path = self.path.clone();
+        let run_err = |e: tract_onnx::prelude::TractError| Error::Run {
+            path: path.clone(),
+            message: format!("{e:?}"),
+        };
+        let mut values = tvec![];
+        for kind in &self.inputs {
+            let (src, per, shape): (&[f32], usize, Vec<usize>) = match kind {
+                InputKind::Image => (&batch.image, IMAGE_PIXELS, vec![padded, 1, 225, 225]),
+                InputKind::Leddar => (&batch.leddar, N_CHANNELS, vec![padded, N_CHANNELS]),
+            };
+            let slice = &src[start * per..(start + len) * per];
+            let t = if padded == len {
+                TractTensor::from_shape(&shape, slice)
+            } else {
+                let mut v = slice.to_vec();
+                v.resize(padded * per, 0.0);
+                TractTensor::from_shape(&shape, &v)
+            }
+            .map_err(run_err)?;
+            values.push(TValue::from(t));
+        }
+        let res = self.state.run(values).map_err(run_err)?;
+        let logits = res
+            .first()
+            .ok_or_else(|| Error::Input("model returned no output".into()))?;
+        let view = logits.to_plain_array_view::<f32>().map_err(run_err)?;
+        let flat: Vec<f32> = view.iter().copied().collect();
+        if flat.len() != padded * 2 {
+            return Err(Error::Run {
+                path: self.path.clone(),
+                message: format!(
+                    "logits have {} values for {padded} frames, expected {}",
+                    flat.len(),
+                    padded * 2
+                ),
+            });
+        }
+        out.extend(flat.chunks_exact(2).take(len).map(|c| [c[0], c[1]]));
+        Ok(())
+    }
+}

@@ -1,0 +1,114 @@
+//! The crate's error type: every failure names the file and, where there is one, the line or record.
+use std::path::PathBuf;
+
+/// Result with [`Error`].
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// Errors of curb-lidar.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// The file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// File.
+        path: PathBuf,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// A binary file ends inside a record.
+    #[error(
+        "{path}: truncated record {record}: file has {bytes} bytes, not a multiple of {record_size}"
+    )]
+    Truncated {
+        /// File.
+        path: PathBuf,
+        /// Index of the incomplete record (0-based).
+        record: usize,
+        /// File size in bytes.
+        bytes: usize,
+        /// Bytes per record.
+        record_size: usize,
+    },
+    /// A text line has the wrong number of fields.
+    #[error("{path}:{line}: wrong field count: expected {expected}, found {found}")]
+    FieldCount {
+        /// File.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// Expected number of fields.
+        expected: usize,
+        /// Fields found.
+        found: usize,
+    },
+    /// A field is not a number.
+    #[error("{path}:{line}: field `{field}`: cannot parse {value:?} as a number")]
+    Parse {
+        /// File.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// Field name.
+        field: String,
+        /// The text found.
+        value: String,
+    },
+    /// A malformed or unsupported header or layout.
+    #[error("{path}:{line}: {reason}")]
+    Format {
+        /// File.
+        path: PathBuf,
+        /// 1-based line number (0 when not tied to a line).
+        line: usize,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A JSON file could not be read or written.
+    #[error("{path}: {source}")]
+    Json {
+        /// File.
+        path: PathBuf,
+        /// Cause.
+        source: serde_json::Error,
+    },
+    /// A parameter is out of range (`Params::check`).
+    #[error("invalid parameter `{name}`: {reason}")]
+    Param {
+        /// Parameter name.
+        name: &'static str,
+        /// Why it is rejected.
+        reason: String,
+    },
+    /// A plot could not be drawn or saved.
+    #[error("{path}: cannot draw plot: {message}")]
+    Plot {
+        /// Output file.
+        path: PathBuf,
+        /// Cause.
+        message: String,
+    },
+}
+
+impl Error {
+    /// An I/O error on `path`.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io {
+            path: path.into(),
+            source,
+        }
+    }
+
+    /// A format error at `line` of `path`.
+    pub fn format(path: impl Into<PathBuf>, line: usize, reason: impl Into<String>) -> Self {
+        Error::Format {
+            path: path.into(),
+            line,
+            reason: reason.into(),
+        }
+    }
+
+    /// True for errors caused by the input (a bad file or parameter), i.e. exit code 2.
+    pub fn is_bad_input(&self) -> bool {
+        !matches!(self, Error::Plot { .. })
+    }
+}

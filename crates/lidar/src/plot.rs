@@ -1,0 +1,114 @@
+//! Bird's-eye-view PNG of one scan: road and obstacle points, true curb lines, correct and false
+//! curb detections. Drawn with plotters into an RGB buffer, saved with `image`.
+use std::path::Path;
+use std::sync::Once;
+
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+use crate::candidates::CurbPoint;
+use crate::cloud::Point;
+use crate::error::{Error, Result};
+use crate::sim::Polyline;
+
+const FONT: &[u8] = include_bytes!("../../../assets/DejaVuSans.ttf");
+static FONT_ONCE: Once = Once::new();
+
+fn ensure_font() {
+    FONT_ONCE.call_once(|| {
+        // A failure leaves text undrawn but the plot itself intact.
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+}
+
+/// What to draw.
+#[derive(Debug, Clone, Copy)]
+pub struct Bev<'a> {
+    /// Scan points.
+    pub points: &'a [Point],
+    /// Obstacle flag per point (empty: all drawn as road).
+    pub obstacle: &'a [bool],
+    /// True curb lines (may be empty).
+    pub truth: &'a [Polyline],
+    /// Detections.
+    pub curbs: &'a [CurbPoint],
+    /// Correct flag per detection (empty: unknown, drawn red).
+    pub correct: &'a [bool],
+    /// Title (say "synthetic" for simulated scans).
+    pub title: &'a str,
+    /// Half size of the square view, metres.
+    pub extent_m: f64,
+}
+
+fn err(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::Plot {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// Draw `bev` into a `size`×`size` PNG at `path`.
+pub fn bev_png(path: &Path, bev: &Bev, size: u32) -> Result<()> {
+    ensure_font();
+    let (w, h) = (size, size);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    let e = bev.extent_m;
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|x| err(path, x))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(bev.title, ("sans-serif", 16))
+            .margin(8)
+            .x_label_area_size(28)
+            .y_label_area_size(36)
+            .build_cartesian_2d(-e..e, -e..e)
+            .map_err(|x| err(path, x))?;
+        chart
+            .configure_mesh()
+            .x_desc("right of the sensor, m (−y)")
+            .y_desc("forward, m (x)")
+            .label_style(("sans-serif", 11))
+            .disable_mesh()
+            .draw()
+            .map_err(|x| err(path, x))?;
+        let road = RGBColor(190, 190, 190);
+        let obst = RGBColor(90, 90, 110);
+        // Left is drawn to the left: plot (−y, x).
+        chart
+            .draw_series(
+                bev.points
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, p)| (p.x as f64).abs() < e && (p.y as f64).abs() < e)
+                    .map(|(i, p)| {
+                        let o = bev.obstacle.get(i).copied().unwrap_or(false);
+                        Pixel::new((-(p.y as f64), p.x as f64), if o { obst } else { road })
+                    }),
+            )
+            .map_err(|x| err(path, x))?;
+        for l in bev.truth {
+            chart
+                .draw_series(LineSeries::new(
+                    l.points
+                        .iter()
+                        .map(|p| (-p[1], p[0]))
+                        .filter(|(a, b)| a.abs() < e && b.abs() < e),
+                    GREEN.stroke_width(2),
+                ))
+                .map_err(|x| err(path, x))?;
+        }
+        chart
+            .draw_series(bev.curbs.iter().enumerate().map(|(i, c)| {
+                let ok = bev.correct.get(i).copied().unwrap_or(false);
+                Circle::new(
+                    (-(c.y as f64), c.x as f64),
+                    2,
+                    if ok { BLACK.filled() } else { RED.filled() },
+                )
+            }))
+            .map_err(|x| err(path, x))?;
+        root.present().map_err(|x| err(path, x))?;
+    }
+    let img = image::RgbImage::from_raw(w, h, buf).ok_or_else(|| err(path, "buffer size"))?;
+    img.save(path).map_err(|x| err(path, x))
+}

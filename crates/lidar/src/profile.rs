@@ -1,0 +1,524 @@
+//! Road profile model (§3.2): per azimuth segment, the lowest point of each sector gives a
+//! (range, height) set; a Huber line anchored at the wheel contact point picks the initial
+//! training set; iGPR (fixed θ) fits the profile; the physical check |z_CP − z_mount| ≤ l_g at the
+//! contact range marks a segment reliable or undetermined; undetermined segments take the
+//! average height of reliable neighbours (search widened until enough are found); every point is
+//! then labelled road or obstacle by its height above the model.
+use rayon::prelude::*;
+
+use crate::cloud::Point;
+use crate::error::{Error, Result};
+use crate::gp::{GroundFit, LocalIgpr};
+use crate::polar::{OUTSIDE, Partition, PolarGrid};
+
+/// Road-profile parameters.
+///
+/// | Name | Default | Purpose |
+/// |---|---|---|
+/// | `grid` | see [`PolarGrid::default`] | polar partition |
+/// | `mount_height_m` | 1.73 | sensor height above the road at the wheels |
+/// | `contact_range_m` | 2.7 | range of the wheel contact point |
+/// | `l_g_m` | 0.06 | physical-check tolerance l_g |
+/// | `init_tolerance_m` | 0.03 | initial set: residual to the running line at most this … |
+/// | `init_grade` | 0.02 | … plus this per metre from the last accepted point |
+/// | `init_range_m` | 20 | initial set: range at most this |
+/// | `seed_window` | 5 | segments each side bounding the initial-set seed |
+/// | `seed_envelope_m` | 0.04 | seed at most this above their lowest point at its range |
+/// | `seed_grade` | 0.03 | seed window (l_g) growth per metre beyond the contact range |
+/// | `max_lift_m` | 0.03 | largest noise-bias correction (median residual) |
+/// | `min_points` | 4 | fewer sector points → undetermined |
+/// | `fill_min_neighbours` | 2 | reliable neighbours needed to fill a sector |
+/// | `fill_max_segments` | 30 | widest neighbour search, segments each side |
+/// | `obstacle_height_m` | 0.035 | above the road by more → obstacle |
+/// | `igpr` | [`LocalIgpr::default`] | iGPR thresholds and θ |
+/// | `backend` | `core` | iGPR implementation ([`Backend`]) |
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ProfileParams {
+    /// Polar partition.
+    pub grid: PolarGrid,
+    /// Sensor height above the road, metres.
+    pub mount_height_m: f64,
+    /// Horizontal range of the wheel contact point, metres.
+    pub contact_range_m: f64,
+    /// Physical-check tolerance l_g, metres.
+    pub l_g_m: f64,
+    /// Initial-set residual tolerance, metres.
+    pub init_tolerance_m: f64,
+    /// Initial-set maximum range, metres.
+    pub init_range_m: f64,
+    /// Initial-set tolerance growth per metre from the last accepted point.
+    pub init_grade: f64,
+    /// Segments on each side whose lowest points bound the seed of the initial set.
+    pub seed_window: usize,
+    /// The seed may be this far above that neighbourhood's lowest point, metres.
+    pub seed_envelope_m: f64,
+    /// Seed window growth per metre beyond the contact range.
+    pub seed_grade: f64,
+    /// Largest noise-bias correction of a segment's profile, metres.
+    pub max_lift_m: f64,
+    /// Minimum non-empty sectors for a segment fit.
+    pub min_points: usize,
+    /// Reliable neighbours needed to fill an undetermined sector.
+    pub fill_min_neighbours: usize,
+    /// Widest neighbour search, segments on each side.
+    pub fill_max_segments: usize,
+    /// Obstacle threshold above the road, metres.
+    pub obstacle_height_m: f64,
+    /// iGPR settings.
+    pub igpr: LocalIgpr,
+    /// iGPR implementation.
+    pub backend: Backend,
+}
+
+impl Default for ProfileParams {
+    fn default() -> Self {
+        ProfileParams {
+            grid: PolarGrid::default(),
+            mount_height_m: 1.73,
+            contact_range_m: 2.7,
+            l_g_m: 0.06,
+            init_tolerance_m: 0.03,
+            init_range_m: 20.0,
+            init_grade: 0.02,
+            seed_window: 5,
+            seed_envelope_m: 0.04,
+            max_lift_m: 0.03,
+            seed_grade: 0.03,
+            min_points: 4,
+            fill_min_neighbours: 2,
+            fill_max_segments: 30,
+            obstacle_height_m: 0.035,
+            igpr: LocalIgpr::default(),
+            backend: Backend::Core,
+        }
+    }
+}
+
+impl ProfileParams {
+    /// Validate ranges before any work.
+    pub fn check(&self) -> Result<()> {
+        let bad = |name, reason: &str| {
+            Err(Error::Param {
+                name,
+                reason: reason.into(),
+            })
+        };
+        let g = &self.grid;
+        if g.radii_m.len() < 2 || g.radii_m.windows(2).any(|w| w[1] <= w[0]) || g.radii_m[0] < 0.0 {
+            return bad(
+                "grid.radii_m",
+                "need at least 2 strictly ascending non-negative edges",
+            );
+        }
+        if g.azimuth_bins < 4 {
+            return bad("grid.azimuth_bins", "must be at least 4");
+        }
+        if self.mount_height_m <= 0.0 || self.l_g_m <= 0.0 || self.obstacle_height_m <= 0.0 {
+            return bad("mount_height_m/l_g_m/obstacle_height_m", "must be > 0");
+        }
+        let t = &self.igpr.theta;
+        if t.sigma_f <= 0.0
+            || t.length <= 0.0
+            || t.sigma_n <= 0.0
+            || self.igpr.ls <= 0.0
+            || self.igpr.max_iter == 0
+        {
+            return bad("igpr", "θ, ls and max_iter must be > 0");
+        }
+        Ok(())
+    }
+}
+
+/// Road height per sector (at the sector's centre radius) and per-segment reliability.
+#[derive(Debug, Clone)]
+pub struct RoadModel {
+    /// Grid the model lives on.
+    pub grid: PolarGrid,
+    /// Road height z (sensor frame, metres) per sector, `segment * n_radial + radial`.
+    pub height: Vec<f32>,
+    /// True for segments whose own profile passed the physical check.
+    pub reliable: Vec<bool>,
+}
+
+impl RoadModel {
+    /// Road height at range `r` (metres) in segment `seg`, linear between sector centres.
+    pub fn height_at(&self, seg: usize, r: f32) -> f32 {
+        let nr = self.grid.n_radial();
+        let h = &self.height[seg * nr..(seg + 1) * nr];
+        let r = r as f64;
+        let e = &self.grid.radii_m;
+        let c = |n: usize| 0.5 * (e[n] + e[n + 1]);
+        if r <= c(0) {
+            return h[0];
+        }
+        if r >= c(nr - 1) {
+            return h[nr - 1];
+        }
+        let k = (e.partition_point(|&v| v <= r).max(1) - 1).min(nr - 1);
+        let (a, b) = if r >= c(k) {
+            (k, (k + 1).min(nr - 1))
+        } else {
+            (k - 1, k)
+        };
+        if a == b {
+            return h[a];
+        }
+        let t = ((r - c(a)) / (c(b) - c(a))) as f32;
+        h[a] + t * (h[b] - h[a])
+    }
+}
+
+/// Huber-loss line z = k r + b by iteratively reweighted least squares, with per-point weights.
+pub fn huber_line(r: &[f64], z: &[f64], w: &[f64], delta: f64) -> (f64, f64) {
+    let (mut k, mut b) = (0.0, 0.0);
+    let mut rw = w.to_vec();
+    for it in 0..12 {
+        let (mut sw, mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for i in 0..r.len() {
+            let ww = rw[i];
+            sw += ww;
+            sx += ww * r[i];
+            sy += ww * z[i];
+            sxx += ww * r[i] * r[i];
+            sxy += ww * r[i] * z[i];
+        }
+        let det = sw * sxx - sx * sx;
+        if sw <= 0.0 {
+            break;
+        }
+        if det.abs() < 1e-12 {
+            k = 0.0;
+            b = sy / sw;
+        } else {
+            k = (sw * sxy - sx * sy) / det;
+            b = (sy - k * sx) / sw;
+        }
+        if it == 11 {
+            break;
+        }
+        for i in 0..r.len() {
+            let e = (k * r[i] + b - z[i]).abs();
+            rw[i] = w[i] * if e <= delta { 1.0 } else { delta / e };
+        }
+    }
+    (k, b)
+}
+
+/// Fit one segment: `Some(heights at sector centres)` when it passes the physical check.
+#[allow(clippy::needless_range_loop, clippy::too_many_arguments)]
+fn fit_segment(
+    seg: usize,
+    points: &[Point],
+    part: &Partition,
+    p: &ProfileParams,
+    fit: &dyn GroundFit,
+    centres: &[f64],
+    envelope: &[f32],
+) -> Option<Vec<f32>> {
+    let nr = p.grid.n_radial();
+    let (mut r, mut z, mut env) = (
+        Vec::with_capacity(nr),
+        Vec::with_capacity(nr),
+        Vec::with_capacity(nr),
+    );
+    for n in 0..nr {
+        let l = part.lowest[seg * nr + n];
+        if l != OUTSIDE {
+            r.push(part.range[l as usize] as f64);
+            z.push(points[l as usize].z as f64);
+            env.push(envelope[seg * nr + n] as f64);
+        }
+    }
+    if r.len() < p.min_points {
+        return None;
+    }
+    // The vehicle stands on the road: grow the initial set outward from the wheel contact point.
+    // The first point must pass the physical check's window around the mount height, the next
+    // ones a running least-squares line through the accepted points; growth stops at the first
+    // point off the line (a curb, a car), so a raised sidewalk covering most of a sideways
+    // segment cannot pull the set off the road.
+    let z_cp = -p.mount_height_m;
+    // The contact point enters the running line as one soft point, which keeps the slope of a
+    // line through two close points from running away; the slope stays within ±8 % (the sensor
+    // frame is the vehicle's, which sits on the road).
+    let rc = p.contact_range_m;
+    let (mut sw, mut sx, mut sy, mut sxx, mut sxy) = (1.0, rc, z_cp, rc * rc, rc * z_cp);
+    let line_of = |sw: f64, sx: f64, sy: f64, sxx: f64, sxy: f64| {
+        let det = sw * sxx - sx * sx;
+        if det.abs() < 1e-9 {
+            (0.0, sy / sw)
+        } else {
+            let k = ((sw * sxy - sx * sy) / det).clamp(-0.08, 0.08);
+            (k, (sy - k * sx) / sw)
+        }
+    };
+    let mut first_z = 0.0;
+    let mut init = vec![false; r.len()];
+    let (mut accepted, mut last_r) = (0usize, p.contact_range_m);
+    for i in 0..r.len() {
+        if r[i] > p.init_range_m {
+            break;
+        }
+        let dr = (r[i] - last_r).max(0.0);
+        let ok = match accepted {
+            // The seed is also among the lowest points of the neighbouring segments at its
+            // range, so a segment that sees only a raised sidewalk does not seed on it.
+            0 => {
+                (z[i] - z_cp).abs() <= p.l_g_m + p.seed_grade * dr
+                    && z[i] <= env[i] + p.seed_envelope_m
+            }
+            1 => (z[i] - first_z).abs() <= p.init_tolerance_m + 0.08 * dr,
+            _ => {
+                let (k, b) = line_of(sw, sx, sy, sxx, sxy);
+                (z[i] - (k * r[i] + b)).abs() <= p.init_tolerance_m + p.init_grade * dr
+            }
+        };
+        if ok {
+            if accepted == 0 {
+                first_z = z[i];
+            }
+            init[i] = true;
+            accepted += 1;
+            last_r = r[i];
+            sw += 1.0;
+            sx += r[i];
+            sy += z[i];
+            sxx += r[i] * r[i];
+            sxy += r[i] * z[i];
+        } else if accepted >= 3 {
+            break;
+        }
+    }
+    if accepted < 2 {
+        return None;
+    }
+    // The trend under the GP: a Huber-loss line (eq. 15) through the initial set.
+    let (ti_r, ti_z): (Vec<f64>, Vec<f64>) = (0..r.len())
+        .filter(|&i| init[i])
+        .map(|i| (r[i], z[i]))
+        .unzip();
+    let (k, b) = {
+        let (k0, b0) = line_of(sw, sx, sy, sxx, sxy);
+        if ti_r.len() >= 3 {
+            let (k, b) = huber_line(&ti_r, &ti_z, &vec![1.0; ti_r.len()], 0.02);
+            if k.abs() <= 0.08 { (k, b) } else { (k0, b0) }
+        } else {
+            (k0, b0)
+        }
+    };
+    let line = |x: f64| k * x + b;
+    let res: Vec<f64> = r.iter().zip(&z).map(|(&x, &y)| y - line(x)).collect();
+    let mut q = centres.to_vec();
+    q.push(p.contact_range_m);
+    let mut out = vec![0.0; q.len()];
+    let inl = fit.fit_predict(&r, &res, &init, &q, &mut out)?;
+    let hcp = out[nr] + line(p.contact_range_m);
+    if (hcp - z_cp).abs() > p.l_g_m {
+        return None;
+    }
+    // Beyond the last inlier (plus l_e) continue the profile's own slope over its last 4 m
+    // (within ±8 %) instead of the initial set's trend line, which may come from far nearer.
+    let rmax = r
+        .iter()
+        .zip(&inl)
+        .filter(|(_, i)| **i)
+        .map(|(x, _)| *x)
+        .fold(f64::MIN, f64::max)
+        + p.igpr.l_e;
+    let h: Vec<f64> = (0..nr).map(|n| out[n] + line(centres[n])).collect();
+    let hold = (0..nr).rev().find(|&n| centres[n] <= rmax);
+    let tail = hold.map(|e| {
+        let s = (0..e)
+            .rev()
+            .find(|&n| centres[e] - centres[n] >= 4.0)
+            .unwrap_or(0);
+        let k = if e > s {
+            ((h[e] - h[s]) / (centres[e] - centres[s])).clamp(-0.08, 0.08)
+        } else {
+            0.0
+        };
+        (e, k)
+    });
+    Some(
+        (0..nr)
+            .map(|n| match tail {
+                Some((e, k)) if n > e => (h[e] + k * (centres[n] - centres[e])) as f32,
+                _ => h[n] as f32,
+            })
+            .collect(),
+    )
+}
+
+/// Fit the road model of a partitioned scan with `fit` (iGPR by default).
+pub fn fit_road(
+    points: &[Point],
+    part: &Partition,
+    p: &ProfileParams,
+    fit: &dyn GroundFit,
+) -> RoadModel {
+    let nr = p.grid.n_radial();
+    let na = p.grid.azimuth_bins;
+    let centres: Vec<f64> = (0..nr).map(|n| p.grid.centre(n)).collect();
+    // Lowest height per sector over ±`seed_window` segments (only where seeds can occur).
+    let low: Vec<f32> = part
+        .lowest
+        .iter()
+        .map(|&l| {
+            if l == OUTSIDE {
+                f32::INFINITY
+            } else {
+                points[l as usize].z
+            }
+        })
+        .collect();
+    let near = centres.iter().filter(|&&c| c <= p.init_range_m).count();
+    let w = p.seed_window.min(na / 2);
+    let mut envelope = vec![f32::INFINITY; na * nr];
+    for s in 0..na {
+        for n in 0..near {
+            let mut m = f32::INFINITY;
+            for d in 0..=2 * w {
+                let t = (s + na + d - w) % na;
+                m = m.min(low[t * nr + n]);
+            }
+            envelope[s * nr + n] = m;
+        }
+    }
+    let segs: Vec<Option<Vec<f32>>> = (0..na)
+        .into_par_iter()
+        .with_min_len(8)
+        .map(|s| fit_segment(s, points, part, p, fit, &centres, &envelope))
+        .collect();
+    let reliable: Vec<bool> = segs.iter().map(Option::is_some).collect();
+    let mut height = vec![0f32; na * nr];
+    for (s, h) in segs.iter().enumerate() {
+        if let Some(h) = h {
+            height[s * nr..(s + 1) * nr].copy_from_slice(h);
+        }
+    }
+    let flat = -p.mount_height_m as f32;
+    for s in (0..na).filter(|&s| !reliable[s]) {
+        for n in 0..nr {
+            let (mut sum, mut cnt) = (0f32, 0usize);
+            for d in 1..=p.fill_max_segments.min(na / 2) {
+                for t in [(s + d) % na, (s + na - d) % na] {
+                    if reliable[t] {
+                        sum += height[t * nr + n];
+                        cnt += 1;
+                    }
+                }
+                if cnt >= p.fill_min_neighbours {
+                    break;
+                }
+            }
+            height[s * nr + n] = if cnt > 0 { sum / cnt as f32 } else { flat };
+        }
+    }
+    lift(points, part, p, &mut height);
+    RoadModel {
+        grid: p.grid.clone(),
+        height,
+        reliable,
+    }
+}
+
+/// Lowest points sit below the surface by the noise (the minimum of many returns): raise each
+/// segment by the median residual of the points near its profile (at most `max_lift_m`).
+fn lift(points: &[Point], part: &Partition, p: &ProfileParams, height: &mut [f32]) {
+    const BINS: usize = 40;
+    const LO: f32 = -0.02;
+    const STEP: f32 = 0.0015;
+    let nr = p.grid.n_radial();
+    let na = p.grid.azimuth_bins;
+    let mut hist = vec![0u32; na * BINS];
+    let tmp = RoadModel {
+        grid: p.grid.clone(),
+        height: height.to_vec(),
+        reliable: Vec::new(),
+    };
+    for (i, q) in points.iter().enumerate() {
+        let s = part.sector[i];
+        if s == OUTSIDE {
+            continue;
+        }
+        let seg = s as usize / nr;
+        let e = q.z - tmp.height_at(seg, part.range[i]);
+        let b = ((e - LO) / STEP).floor();
+        if b >= 0.0 && (b as usize) < BINS {
+            hist[seg * BINS + b as usize] += 1;
+        }
+    }
+    for seg in 0..na {
+        let h = &hist[seg * BINS..(seg + 1) * BINS];
+        let total: u32 = h.iter().sum();
+        if total < 20 {
+            continue;
+        }
+        let mut acc = 0;
+        let med = h.iter().position(|&c| {
+            acc += c;
+            acc * 2 >= total
+        });
+        if let Some(b) = med {
+            let off = (LO + (b as f32 + 0.5) * STEP).clamp(0.0, p.max_lift_m as f32);
+            for v in &mut height[seg * nr..(seg + 1) * nr] {
+                *v += off;
+            }
+        }
+    }
+}
+
+/// Which iGPR implementation fits the segments.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Backend {
+    /// This crate's compact iGPR ([`LocalIgpr`]).
+    Local,
+    /// curb-igpr's iGPR ([`crate::gp::CoreIgpr`]).
+    Core,
+}
+
+/// The ground fit the parameters ask for (`backend`, θ and thresholds from `igpr`).
+pub fn default_fit(p: &ProfileParams) -> Result<Box<dyn GroundFit>> {
+    Ok(match p.backend {
+        Backend::Local => Box::new(p.igpr),
+        Backend::Core => Box::new(crate::gp::CoreIgpr::new(&p.igpr)?),
+    })
+}
+
+/// Height of every point above the road model, metres.
+pub fn height_above(points: &[Point], part: &Partition, model: &RoadModel) -> Vec<f32> {
+    points
+        .par_iter()
+        .with_min_len(4096)
+        .zip(part.range.par_iter().zip(part.azimuth.par_iter()))
+        .map(|(pt, (&r, &az))| pt.z - model.height_at(model.grid.segment_of(az), r))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn huber_line_ignores_outliers() {
+        let r: Vec<f64> = (0..20).map(|i| i as f64).collect();
+        let mut z: Vec<f64> = r.iter().map(|x| 0.02 * x - 1.7).collect();
+        z[5] += 1.0;
+        z[12] += 0.8;
+        let (k, b) = huber_line(&r, &z, &[1.0; 20], 0.05);
+        assert!(
+            (k - 0.02).abs() < 0.003 && (b + 1.7).abs() < 0.02,
+            "{k} {b}"
+        );
+    }
+
+    #[test]
+    fn check_rejects_bad_grid() {
+        let mut p = ProfileParams::default();
+        assert!(p.check().is_ok());
+        p.grid.radii_m = vec![5.0, 3.0];
+        assert!(p.check().is_err());
+    }
+}

@@ -1,0 +1,565 @@
+//! The training config (`configs/*.toml`): serde with defaults and unknown keys refused, then
+//! range checks that name the key, then conversion into burn configs.
+//!
+//! | Key | Default | Purpose | Range |
+//! |---|---|---|---|
+//! | `data.dir` | "" | walker-dataset v1 directory; empty = the built-in simulated default | |
+//! | `data.frames` | 2000 | frames of the simulated default | 20..=1000000 |
+//! | `data.sim_seed` | 0 | seed of the simulated default | |
+//! | `data.pairing` | auto | `auto`, `synchronized`, `by-label`, `camera-only`, `leddar-only` | |
+//! | `data.tolerance_ms` | 50 | synchronized pairing tolerance, ms | 0..=10000 |
+//! | `data.val_fraction` | 0.3 | share of sessions (frames) in val when no `split` column | 0.01..=0.9 |
+//! | `model.*` | see [`crate::model::FusionNetConfig`] | architecture | |
+//! | `train.epochs` | 10 | epochs | 1..=10000 |
+//! | `train.batch_size` | 32 | frames per step | 1..=4096 |
+//! | `train.lr` | 1e-3 | peak learning rate (AdamW) | (0, 1] |
+//! | `train.weight_decay` | 1e-4 | decoupled weight decay | [0, 1) |
+//! | `train.schedule` | constant | `constant`, `cosine` (to `min_lr`), `step` | |
+//! | `train.min_lr` | 0 | cosine floor | [0, lr] |
+//! | `train.step_epochs` | 5 | step schedule: epochs between decays | ≥ 1 |
+//! | `train.gamma` | 0.1 | step schedule: decay factor | (0, 1] |
+//! | `train.grad_clip` | 0 | clip the gradient norm to this; 0 = off | ≥ 0 |
+//! | `train.patience` | 0 | stop after this many epochs without val-loss gain; 0 = off | |
+//! | `train.seed` | 0 | weights, shuffling, pairing, augmentation | |
+//! | `train.threads` | 0 | CPU threads; 0 = all cores | 0..=256 |
+//! | `train.max_train_batches` | 0 | cap on steps per epoch (quick runs); 0 = all | |
+//! | `preprocess.*` | see `curb_data::Preprocess` | image/Leddar normalization | |
+//! | `[[curriculum]]` | none | stages: `name`, `epochs`, `include`/`exclude` tag filters | |
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::model::{Branches, FusionNetConfig};
+
+/// Pairing choice in the config (`auto` = curb-data's default for the dataset).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum PairingChoice {
+    /// Synchronized when both streams are timed and share sessions, else by-label.
+    #[default]
+    Auto,
+    /// Same session, nearest timestamp within `data.tolerance_ms`.
+    Synchronized,
+    /// Random same-label pairing, re-drawn every epoch.
+    ByLabel,
+    /// Camera frames alone.
+    CameraOnly,
+    /// Leddar frames alone.
+    LeddarOnly,
+}
+
+/// `[data]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DataSection {
+    /// Dataset directory; empty = simulate the built-in default.
+    pub dir: String,
+    /// Frames of the simulated default dataset.
+    pub frames: usize,
+    /// Seed of the simulated default dataset.
+    pub sim_seed: u64,
+    /// Pairing of camera and Leddar frames.
+    pub pairing: PairingChoice,
+    /// Synchronized pairing tolerance, milliseconds.
+    pub tolerance_ms: i64,
+    /// Val share when the dataset has no `split` column.
+    pub val_fraction: f64,
+}
+
+impl Default for DataSection {
+    fn default() -> Self {
+        DataSection {
+            dir: String::new(),
+            frames: 2000,
+            sim_seed: 0,
+            pairing: PairingChoice::Auto,
+            tolerance_ms: 50,
+            val_fraction: 0.3,
+        }
+    }
+}
+
+/// `[model]`: the TOML face of [`FusionNetConfig`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ModelSection {
+    /// `fusion`, `camera` or `leddar`.
+    pub branches: Branches,
+    /// Conv output channels.
+    pub conv_channels: Vec<usize>,
+    /// BatchNorm after each conv.
+    pub batchnorm: bool,
+    /// Leddar branch widths.
+    pub ann_widths: Vec<usize>,
+    /// Head hidden widths.
+    pub head_widths: Vec<usize>,
+}
+
+impl Default for ModelSection {
+    fn default() -> Self {
+        let c = FusionNetConfig::new();
+        ModelSection {
+            branches: c.branches,
+            conv_channels: c.conv_channels,
+            batchnorm: c.batchnorm,
+            ann_widths: c.ann_widths,
+            head_widths: c.head_widths,
+        }
+    }
+}
+
+impl ModelSection {
+    /// The burn config.
+    pub fn to_burn(&self) -> FusionNetConfig {
+        FusionNetConfig::new()
+            .with_branches(self.branches)
+            .with_conv_channels(self.conv_channels.clone())
+            .with_batchnorm(self.batchnorm)
+            .with_ann_widths(self.ann_widths.clone())
+            .with_head_widths(self.head_widths.clone())
+    }
+}
+
+/// Learning-rate schedule.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Schedule {
+    /// `lr` throughout.
+    #[default]
+    Constant,
+    /// Cosine from `lr` to `min_lr` over all steps.
+    Cosine,
+    /// `lr · gamma^(epoch / step_epochs)`.
+    Step,
+}
+
+/// `[train]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainSection {
+    /// Epochs.
+    pub epochs: usize,
+    /// Frames per optimizer step.
+    pub batch_size: usize,
+    /// Peak learning rate.
+    pub lr: f64,
+    /// AdamW decoupled weight decay.
+    pub weight_decay: f64,
+    /// Schedule.
+    pub schedule: Schedule,
+    /// Cosine floor.
+    pub min_lr: f64,
+    /// Step schedule period, epochs.
+    pub step_epochs: usize,
+    /// Step schedule factor.
+    pub gamma: f64,
+    /// Gradient-norm clip (0 = off).
+    pub grad_clip: f64,
+    /// Early-stopping patience in epochs (0 = off).
+    pub patience: usize,
+    /// Seed of weights, shuffling, pairing, augmentation.
+    pub seed: u64,
+    /// CPU threads (0 = all cores).
+    pub threads: usize,
+    /// Cap on optimizer steps per epoch (0 = all batches).
+    pub max_train_batches: usize,
+}
+
+impl Default for TrainSection {
+    fn default() -> Self {
+        TrainSection {
+            epochs: 10,
+            batch_size: 32,
+            lr: 1e-3,
+            weight_decay: 1e-4,
+            schedule: Schedule::Constant,
+            min_lr: 0.0,
+            step_epochs: 5,
+            gamma: 0.1,
+            grad_clip: 0.0,
+            patience: 0,
+            seed: 0,
+            threads: 0,
+            max_train_batches: 0,
+        }
+    }
+}
+
+/// One curriculum stage: train on the frames matching the tag filter for `epochs` epochs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct Stage {
+    /// Stage name (recorded in results.csv's `stage` column).
+    pub name: String,
+    /// Epochs of this stage (≥ 1).
+    pub epochs: usize,
+    /// Keep only frames whose tag `k` has one of the values (all entries must match).
+    pub include: BTreeMap<String, Vec<String>>,
+    /// Drop frames whose tag `k` has one of the values.
+    pub exclude: BTreeMap<String, Vec<String>>,
+}
+
+impl Stage {
+    /// Whether a frame with `tags` belongs to the stage.
+    pub fn accepts(&self, tags: &curb_data::Tags) -> bool {
+        let has = |k: &String, vs: &Vec<String>| tags.get(k).is_some_and(|v| vs.contains(v));
+        self.include.iter().all(|(k, vs)| has(k, vs))
+            && !self.exclude.iter().any(|(k, vs)| has(k, vs))
+    }
+}
+
+/// The whole training config.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// `[data]`.
+    pub data: DataSection,
+    /// `[model]`.
+    pub model: ModelSection,
+    /// `[train]`.
+    pub train: TrainSection,
+    /// `[preprocess]`.
+    pub preprocess: curb_data::Preprocess,
+    /// `[[curriculum]]` stages; empty = all frames every epoch. When given, their epochs must
+    /// sum to `train.epochs`.
+    pub curriculum: Vec<Stage>,
+}
+
+/// `file line N: table.key` for a byte offset into TOML text: the key of the offset's line and
+/// the `[table]` (or `[[array]]`) header above it.
+fn key_at(text: &str, offset: usize, origin: &str) -> String {
+    let offset = offset.min(text.len());
+    let before = &text[..offset];
+    let line_no = before.matches('\n').count() + 1;
+    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+    let line = text[line_start..].lines().next().unwrap_or("");
+    let table = before[..line_start]
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| l.starts_with('['))
+        .map(|l| l.trim_matches(|c| c == '[' || c == ']').trim().to_string());
+    let key = line
+        .split_once('=')
+        .map(|(k, _)| k.trim().to_string())
+        .filter(|k| !k.is_empty() && !k.starts_with('['))
+        .unwrap_or_else(|| {
+            line.trim()
+                .trim_matches(|c| c == '[' || c == ']')
+                .to_string()
+        });
+    let dotted = match table {
+        Some(t) if !key.is_empty() && !line.trim().starts_with('[') => format!("{t}.{key}"),
+        _ => key,
+    };
+    format!("{origin} line {line_no}: {dotted}")
+}
+
+fn cfg_err(key: &str, message: impl Into<String>) -> Error {
+    Error::Config {
+        key: key.to_string(),
+        message: message.into(),
+    }
+}
+
+impl TrainConfig {
+    /// Parse TOML text; `origin` names the file in errors. Unknown keys and wrong types are
+    /// refused (the message shows the line and key); then [`TrainConfig::check`] runs.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self> {
+        let cfg: TrainConfig = toml::from_str(text).map_err(|e| Error::Config {
+            key: match e.span() {
+                Some(span) => key_at(text, span.start, origin),
+                None => origin.to_string(),
+            },
+            message: e.message().to_string(),
+        })?;
+        cfg.check()?;
+        Ok(cfg)
+    }
+
+    /// Read and parse a TOML file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// The resolved config as TOML (what `config.toml` in the run directory holds).
+    pub fn to_toml(&self) -> Result<String> {
+        toml::to_string(self).map_err(|e| Error::Internal(format!("config to TOML: {e}")))
+    }
+
+    /// Range checks; the error names the dotted key.
+    pub fn check(&self) -> Result<()> {
+        let d = &self.data;
+        if !(20..=1_000_000).contains(&d.frames) {
+            return Err(cfg_err(
+                "data.frames",
+                format!("must be in 20..=1000000, got {}", d.frames),
+            ));
+        }
+        if !(0..=10_000).contains(&d.tolerance_ms) {
+            return Err(cfg_err(
+                "data.tolerance_ms",
+                format!("must be in 0..=10000, got {}", d.tolerance_ms),
+            ));
+        }
+        if !(d.val_fraction >= 0.01 && d.val_fraction <= 0.9) {
+            return Err(cfg_err(
+                "data.val_fraction",
+                format!("must be in [0.01, 0.9], got {}", d.val_fraction),
+            ));
+        }
+        self.model.to_burn().check()?;
+        let t = &self.train;
+        if !(1..=10_000).contains(&t.epochs) {
+            return Err(cfg_err(
+                "train.epochs",
+                format!("must be in 1..=10000, got {}", t.epochs),
+            ));
+        }
+        if !(1..=4096).contains(&t.batch_size) {
+            return Err(cfg_err(
+                "train.batch_size",
+                format!("must be in 1..=4096, got {}", t.batch_size),
+            ));
+        }
+        if !(t.lr > 0.0 && t.lr <= 1.0) {
+            return Err(cfg_err(
+                "train.lr",
+                format!("must be in (0, 1], got {}", t.lr),
+            ));
+        }
+        if !(t.weight_decay >= 0.0 && t.weight_decay < 1.0) {
+            return Err(cfg_err(
+                "train.weight_decay",
+                format!("must be in [0, 1), got {}", t.weight_decay),
+            ));
+        }
+        if !(t.min_lr >= 0.0 && t.min_lr <= t.lr) {
+            return Err(cfg_err(
+                "train.min_lr",
+                format!("must be in [0, train.lr = {}], got {}", t.lr, t.min_lr),
+            ));
+        }
+        if t.step_epochs == 0 {
+            return Err(cfg_err("train.step_epochs", "must be ≥ 1"));
+        }
+        if !(t.gamma > 0.0 && t.gamma <= 1.0) {
+            return Err(cfg_err(
+                "train.gamma",
+                format!("must be in (0, 1], got {}", t.gamma),
+            ));
+        }
+        if !(t.grad_clip >= 0.0 && t.grad_clip.is_finite()) {
+            return Err(cfg_err(
+                "train.grad_clip",
+                format!("must be ≥ 0 (0 = off), got {}", t.grad_clip),
+            ));
+        }
+        if t.threads > 256 {
+            return Err(cfg_err(
+                "train.threads",
+                format!("must be in 0..=256, got {}", t.threads),
+            ));
+        }
+        self.preprocess
+            .image
+            .check()
+            .map_err(|m| cfg_err("preprocess.image", m))?;
+        self.preprocess
+            .leddar
+            .check()
+            .map_err(|m| cfg_err("preprocess.leddar", m))?;
+        if !self.curriculum.is_empty() {
+            for (i, s) in self.curriculum.iter().enumerate() {
+                if s.epochs == 0 {
+                    return Err(cfg_err(&format!("curriculum[{i}].epochs"), "must be ≥ 1"));
+                }
+            }
+            let sum: usize = self.curriculum.iter().map(|s| s.epochs).sum();
+            if sum != t.epochs {
+                return Err(cfg_err(
+                    "curriculum",
+                    format!("stage epochs sum to {sum} but train.epochs is {}", t.epochs),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The curriculum stage of 0-based `epoch` (`None` without a curriculum).
+    pub fn stage(&self, epoch: usize) -> Option<&Stage> {
+        let mut end = 0;
+        for s in &self.curriculum {
+            end += s.epochs;
+            if epoch < end {
+                return Some(s);
+            }
+        }
+        None
+    }
+
+    /// Learning rate at optimizer `step` (0-based) of `epoch` (0-based), given the steps per
+    /// epoch. Pure function of its inputs, so a resumed run follows the same curve.
+    pub fn lr_at(&self, epoch: usize, step: u64, steps_per_epoch: u64) -> f64 {
+        let t = &self.train;
+        match t.schedule {
+            Schedule::Constant => t.lr,
+            Schedule::Step => t.lr * t.gamma.powi((epoch / t.step_epochs) as i32),
+            Schedule::Cosine => {
+                let total = (steps_per_epoch * t.epochs as u64).max(1) as f64;
+                let p = (step as f64 / total).min(1.0);
+                t.min_lr + 0.5 * (t.lr - t.min_lr) * (1.0 + (std::f64::consts::PI * p).cos())
+            }
+        }
+    }
+
+    /// The dataset directory, if one is configured.
+    pub fn data_dir(&self) -> Option<PathBuf> {
+        (!self.data.dir.is_empty()).then(|| PathBuf::from(&self.data.dir))
+    }
+}
+
+/// Flatten a TOML value into `dotted.key = value` pairs (for config diffs).
+fn flatten(prefix: &str, v: &toml::Value, out: &mut BTreeMap<String, String>) {
+    match v {
+        toml::Value::Table(t) => {
+            for (k, v) in t {
+                let key = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                flatten(&key, v, out);
+            }
+        }
+        other => {
+            out.insert(prefix.to_string(), other.to_string());
+        }
+    }
+}
+
+/// The keys whose values differ between two configs, as `key: a → b` lines.
+pub fn diff(a: &TrainConfig, b: &TrainConfig) -> Vec<String> {
+    let to_map = |c: &TrainConfig| {
+        let mut m = BTreeMap::new();
+        if let Ok(v) = toml::Value::try_from(c) {
+            flatten("", &v, &mut m);
+        }
+        m
+    };
+    let (ma, mb) = (to_map(a), to_map(b));
+    let mut keys: Vec<&String> = ma.keys().chain(mb.keys()).collect();
+    keys.sort();
+    keys.dedup();
+    keys.into_iter()
+        .filter(|k| ma.get(*k) != mb.get(*k))
+        .map(|k| {
+            format!(
+                "{k}: {} → {}",
+                ma.get(k).map_or("(unset)", |s| s.as_str()),
+                mb.get(k).map_or("(unset)", |s| s.as_str())
+            )
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn key_of(r: Result<TrainConfig>) -> String {
+        match r {
+            Err(Error::Config { key, message }) => format!("{key} | {message}"),
+            other => panic!("expected a config error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn defaults_roundtrip_through_toml() -> Result<()> {
+        let c = TrainConfig::default();
+        c.check()?;
+        let back = TrainConfig::from_toml_str(&c.to_toml()?, "x")?;
+        assert_eq!(back, c);
+        Ok(())
+    }
+
+    #[test]
+    fn unknown_key_wrong_type_and_range_name_the_key() {
+        let k = key_of(TrainConfig::from_toml_str("[train]\nlrr = 0.1\n", "f.toml"));
+        assert!(k.contains("train.lrr"), "{k}");
+        let k = key_of(TrainConfig::from_toml_str(
+            "[train]\nlr = \"big\"\n",
+            "f.toml",
+        ));
+        assert!(k.starts_with("f.toml line 2: train.lr"), "{k}");
+        let k = key_of(TrainConfig::from_toml_str("[train]\nlr = 5.0\n", "f.toml"));
+        assert!(k.starts_with("train.lr"), "{k}");
+        let k = key_of(TrainConfig::from_toml_str(
+            "[train]\nbatch_size = 0\n",
+            "f.toml",
+        ));
+        assert!(k.starts_with("train.batch_size"), "{k}");
+        let k = key_of(TrainConfig::from_toml_str(
+            "[model]\nbranches = \"radar\"\n",
+            "f.toml",
+        ));
+        assert!(k.contains("radar"), "{k}");
+        let k = key_of(TrainConfig::from_toml_str(
+            "[model]\nann_widths = []\n",
+            "f.toml",
+        ));
+        assert!(k.starts_with("model.ann_widths"), "{k}");
+    }
+
+    #[test]
+    fn curriculum_must_cover_the_epochs() {
+        let t = "[train]\nepochs = 3\n[[curriculum]]\nname = \"easy\"\nepochs = 1\n";
+        let k = key_of(TrainConfig::from_toml_str(t, "f"));
+        assert!(k.starts_with("curriculum"), "{k}");
+        let t = "[train]\nepochs = 3\n[[curriculum]]\nname = \"easy\"\nepochs = 1\n\
+                 [curriculum.include]\nweather = [\"dry\"]\n\
+                 [[curriculum]]\nname = \"all\"\nepochs = 2\n";
+        let c = match TrainConfig::from_toml_str(t, "f") {
+            Ok(c) => c,
+            Err(e) => panic!("{e}"),
+        };
+        assert_eq!(c.stage(0).map(|s| s.name.as_str()), Some("easy"));
+        assert_eq!(c.stage(2).map(|s| s.name.as_str()), Some("all"));
+        let mut tags = curb_data::Tags::new();
+        tags.insert("weather".into(), "rain".into());
+        assert!(c.stage(0).is_some_and(|s| !s.accepts(&tags)));
+        assert!(c.stage(1).is_some_and(|s| s.accepts(&tags)));
+    }
+
+    #[test]
+    fn schedules_follow_their_formulas() {
+        let mut c = TrainConfig::default();
+        c.train.lr = 1.0;
+        c.train.epochs = 4;
+        assert_eq!(c.lr_at(3, 7, 2), 1.0);
+        c.train.schedule = Schedule::Cosine;
+        assert!((c.lr_at(0, 0, 2) - 1.0).abs() < 1e-12);
+        assert!((c.lr_at(2, 4, 2) - 0.5).abs() < 1e-12);
+        assert!(c.lr_at(3, 8, 2).abs() < 1e-12);
+        c.train.schedule = Schedule::Step;
+        c.train.step_epochs = 2;
+        c.train.gamma = 0.5;
+        assert_eq!(c.lr_at(1, 0, 1), 1.0);
+        assert_eq!(c.lr_at(2, 0, 1), 0.5);
+    }
+
+    #[test]
+    fn diff_names_changed_keys() {
+        let a = TrainConfig::default();
+        let mut b = a.clone();
+        b.train.lr = 0.01;
+        b.model.branches = Branches::Camera;
+        let d = diff(&a, &b);
+        assert_eq!(d.len(), 2, "{d:?}");
+        assert!(d.iter().any(|l| l.starts_with("train.lr")));
+        assert!(d.iter().any(|l| l.starts_with("model.branches")));
+    }
+}

@@ -1,0 +1,91 @@
+//! The crate's error type: config, data, checkpoint and I/O errors, each naming what it is about.
+use std::path::PathBuf;
+
+/// Errors of curb-model.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A training/model config value is wrong (unknown key, wrong type, out of range).
+    #[error("config: {key}: {message}")]
+    Config {
+        /// The dotted key, e.g. `train.lr` (with the file in front when known).
+        key: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A dataset problem the user must fix (wrapped curb-data errors keep their own type).
+    #[error("data: {0}")]
+    Data(String),
+    /// An error from curb-data.
+    #[error(transparent)]
+    CurbData(#[from] curb_data::Error),
+    /// An error from curb-report.
+    #[error(transparent)]
+    Report(#[from] curb_report::Error),
+    /// A checkpoint cannot be read, or does not match the model it is loaded into.
+    #[error("checkpoint {path}: {message}")]
+    Checkpoint {
+        /// The checkpoint file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// `--resume` on a run whose config differs from the one given.
+    #[error("cannot resume {run}: {message}")]
+    Resume {
+        /// The run directory.
+        run: PathBuf,
+        /// What differs.
+        message: String,
+    },
+    /// The loss became NaN or infinite; training stopped, the last good checkpoint is kept.
+    #[error(
+        "loss became {value} at epoch {epoch}, step {step}; training stopped. The last good checkpoint is kept in {kept} (lower train.lr or set train.grad_clip)"
+    )]
+    NonFinite {
+        /// The bad loss value.
+        value: f32,
+        /// 1-based epoch.
+        epoch: usize,
+        /// Global optimizer step.
+        step: u64,
+        /// The checkpoint left untouched.
+        kept: PathBuf,
+    },
+    /// A file-system error.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or directory.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// Anything else that went wrong inside (a bug or an unsupported case).
+    #[error("{0}")]
+    Internal(String),
+}
+
+impl Error {
+    /// An I/O error on `path`.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io {
+            path: path.into(),
+            source,
+        }
+    }
+
+    /// Whether the error is caused by the user's input (config, data, checkpoint, resume) — the
+    /// CLI maps these to exit code 2.
+    pub fn is_bad_input(&self) -> bool {
+        matches!(
+            self,
+            Error::Config { .. }
+                | Error::Data(_)
+                | Error::CurbData(_)
+                | Error::Checkpoint { .. }
+                | Error::Resume { .. }
+        )
+    }
+}
+
+/// Result with [`Error`].
+pub type Result<T> = std::result::Result<T, Error>;

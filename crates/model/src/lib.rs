@@ -1,0 +1,32 @@
+//! FusionNet (CNN + ANN) in burn: model, training loop, checkpoints, ONNX export.
+//!
+//! - [`model`]: [`FusionNetConfig`] → [`FusionNet`] (`fusion`, `camera`, `leddar` branches).
+//! - [`checkpoint`]: one-file checkpoints (`weights/last.ckpt`, `weights/best.ckpt`), atomic.
+//! - [`config`]: [`TrainConfig`], the TOML training config (defaults, unknown keys refused).
+//! - [`data`]: dataset → samples → batches through curb-data.
+//! - [`train`]: the training loop and the run directory.
+//! - [`trained`]: [`Trained`] loads a checkpoint for evaluation and export.
+//!
+//! Backend: burn-flex (pure-Rust CPU, multi-threaded through rayon's global pool) by default.
+//! burn's `cuda` and `wgpu` backends can be enabled with this crate's features of the same names
+//! (not built in CI).
+
+pub mod bench;
+pub mod checkpoint;
+pub mod config;
+pub mod data;
+pub mod error;
+pub mod export;
+pub mod model;
+pub mod train;
+pub mod trained;
+
+pub use config::TrainConfig;
+pub use error::{Error, Result};
+pub use model::{Branches, FusionNet, FusionNetConfig};
+pub use trained::Trained;
+
+/// The device models run on: burn-flex on the CPU.
+pub fn default_device() -> burn::prelude::Device {
+    burn::prelude::Device::flex()
+}

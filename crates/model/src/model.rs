@@ -1,0 +1,419 @@
+//! FusionNet: a CNN branch for the gray camera frame, an ANN branch for the 16 Leddar channels,
+//! their features concatenated and classified by a small fully connected head (2 logits).
+//!
+//! Defaults follow shared/DESIGN.md: 5 × (conv 3×3, stride 2, pad 1 → ReLU [→ BatchNorm]) with
+//! 24/36/48/64/64 channels (225 → 113 → 57 → 29 → 15 → 8, flatten 64·8·8 = 4096); Leddar
+//! 4 × (Linear → ReLU) 64/64/32/32; head concat → FC 100 → FC 50 → FC 2. `camera` and `leddar`
+//! ablations keep the same head on one branch.
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::{BatchNorm, BatchNormConfig, Linear, LinearConfig, PaddingConfig2d};
+use burn::prelude::*;
+use burn::tensor::activation::relu;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// Side of the model's square input image, pixels (the curb-data preprocessing output).
+pub const IMAGE_SIZE: usize = curb_data::IMAGE_SIZE;
+/// Number of Leddar inputs.
+pub const N_CHANNELS: usize = curb_data::N_CHANNELS;
+/// Number of output classes (negative = 0, positive = 1).
+pub const N_CLASSES: usize = 2;
+
+/// Which sensor branches feed the head.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Branches {
+    /// Camera and Leddar (the full FusionNet).
+    #[default]
+    Fusion,
+    /// Camera branch only.
+    Camera,
+    /// Leddar branch only.
+    Leddar,
+}
+
+impl Branches {
+    /// All three, in the order the ablation table lists them.
+    pub const ALL: [Branches; 3] = [Branches::Camera, Branches::Leddar, Branches::Fusion];
+
+    /// Whether the camera branch is used.
+    pub fn uses_camera(self) -> bool {
+        matches!(self, Branches::Fusion | Branches::Camera)
+    }
+
+    /// Whether the Leddar branch is used.
+    pub fn uses_leddar(self) -> bool {
+        matches!(self, Branches::Fusion | Branches::Leddar)
+    }
+
+    /// The config spelling (`fusion`, `camera`, `leddar`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Branches::Fusion => "fusion",
+            Branches::Camera => "camera",
+            Branches::Leddar => "leddar",
+        }
+    }
+}
+
+impl std::fmt::Display for Branches {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for Branches {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "fusion" => Ok(Branches::Fusion),
+            "camera" => Ok(Branches::Camera),
+            "leddar" => Ok(Branches::Leddar),
+            other => Err(format!(
+                "unknown branches `{other}` (expected fusion, camera or leddar)"
+            )),
+        }
+    }
+}
+
+/// FusionNet architecture. | Name | Default | Purpose |
+/// |---|---|---|
+/// | `branches` | fusion | which branches feed the head |
+/// | `conv_channels` | 24,36,48,64,64 | output channels of each stride-2 3×3 conv (1–8 layers) |
+/// | `batchnorm` | false | BatchNorm after each conv's ReLU |
+/// | `ann_widths` | 64,64,32,32 | Leddar branch layer widths (≥ 1 layer) |
+/// | `head_widths` | 100,50 | hidden FC widths of the head (the last FC → 2 logits is added) |
+#[derive(Config, Debug, PartialEq)]
+pub struct FusionNetConfig {
+    /// Which branches feed the head.
+    #[config(default = "Branches::Fusion")]
+    pub branches: Branches,
+    /// Output channels of each conv layer (3×3, stride 2, pad 1).
+    #[config(default = "vec![24, 36, 48, 64, 64]")]
+    pub conv_channels: Vec<usize>,
+    /// BatchNorm after each conv's ReLU.
+    #[config(default = false)]
+    pub batchnorm: bool,
+    /// Widths of the Leddar branch's Linear → ReLU layers.
+    #[config(default = "vec![64, 64, 32, 32]")]
+    pub ann_widths: Vec<usize>,
+    /// Hidden widths of the head; a final FC → 2 logits follows.
+    #[config(default = "vec![100, 50]")]
+    pub head_widths: Vec<usize>,
+}
+
+/// Output side of a 3×3, stride 2, pad 1 convolution on a side of `n` pixels.
+fn conv_out(n: usize) -> usize {
+    (n + 2 - 3) / 2 + 1
+}
+
+impl FusionNetConfig {
+    /// Check the widths (every width ≥ 1, 1–8 conv layers, ≥ 1 ANN layer); the message names the
+    /// field.
+    pub fn check(&self) -> Result<()> {
+        let bad = |field: &str, msg: String| Error::Config {
+            key: format!("model.{field}"),
+            message: msg,
+        };
+        if self.branches.uses_camera() {
+            if self.conv_channels.is_empty() || self.conv_channels.len() > 8 {
+                return Err(bad(
+                    "conv_channels",
+                    format!("needs 1 to 8 layers, got {}", self.conv_channels.len()),
+                ));
+            }
+            if self.conv_channels.contains(&0) {
+                return Err(bad("conv_channels", "every width must be ≥ 1".into()));
+            }
+        }
+        if self.branches.uses_leddar() {
+            if self.ann_widths.is_empty() {
+                return Err(bad("ann_widths", "needs at least one layer".into()));
+            }
+            if self.ann_widths.contains(&0) {
+                return Err(bad("ann_widths", "every width must be ≥ 1".into()));
+            }
+        }
+        if self.head_widths.contains(&0) {
+            return Err(bad("head_widths", "every width must be ≥ 1".into()));
+        }
+        Ok(())
+    }
+
+    /// Side of the last conv feature map, pixels (8 for 5 layers on 225).
+    pub fn feature_side(&self) -> usize {
+        self.conv_channels
+            .iter()
+            .fold(IMAGE_SIZE, |side, _| conv_out(side))
+    }
+
+    /// Length of the flattened camera features (4096 by default); 0 without the camera branch.
+    pub fn camera_features(&self) -> usize {
+        if !self.branches.uses_camera() {
+            return 0;
+        }
+        let side = self.feature_side();
+        self.conv_channels.last().copied().unwrap_or(0) * side * side
+    }
+
+    /// Length of the Leddar features (32 by default); 0 without the Leddar branch.
+    pub fn leddar_features(&self) -> usize {
+        if !self.branches.uses_leddar() {
+            return 0;
+        }
+        self.ann_widths.last().copied().unwrap_or(0)
+    }
+
+    /// Build the network with freshly initialized weights on `device` (seed the device first for
+    /// reproducible weights). Call [`FusionNetConfig::check`] before.
+    pub fn init(&self, device: &Device) -> FusionNet {
+        let camera = self.branches.uses_camera().then(|| {
+            let mut convs = Vec::new();
+            let mut norms = Vec::new();
+            let mut c_in = 1;
+            for &c in &self.conv_channels {
+                convs.push(
+                    Conv2dConfig::new([c_in, c], [3, 3])
+                        .with_stride([2, 2])
+                        .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+                        .init(device),
+                );
+                if self.batchnorm {
+                    norms.push(BatchNormConfig::new(c).init(device));
+                }
+                c_in = c;
+            }
+            CameraBranch { convs, norms }
+        });
+        let leddar = self.branches.uses_leddar().then(|| {
+            let mut layers = Vec::new();
+            let mut d_in = N_CHANNELS;
+            for &w in &self.ann_widths {
+                layers.push(LinearConfig::new(d_in, w).init(device));
+                d_in = w;
+            }
+            LeddarBranch { layers }
+        });
+        let mut head = Vec::new();
+        let mut d_in = self.camera_features() + self.leddar_features();
+        for &w in self.head_widths.iter().chain(std::iter::once(&N_CLASSES)) {
+            head.push(LinearConfig::new(d_in, w).init(device));
+            d_in = w;
+        }
+        FusionNet {
+            camera,
+            leddar,
+            head,
+        }
+    }
+
+    /// A one-line architecture summary (`fusion conv=24,36,48,64,64 bn=false ann=… head=…`).
+    pub fn summary(&self) -> String {
+        let j = |v: &[usize]| {
+            v.iter()
+                .map(|x| x.to_string())
+                .collect::<Vec<_>>()
+                .join(",")
+        };
+        format!(
+            "{} conv={} bn={} ann={} head={}",
+            self.branches,
+            j(&self.conv_channels),
+            self.batchnorm,
+            j(&self.ann_widths),
+            j(&self.head_widths)
+        )
+    }
+}
+
+/// The camera branch: stride-2 convolutions with ReLU (and optional BatchNorm).
+#[derive(Module, Debug)]
+pub struct CameraBranch {
+    /// Conv layers, input first.
+    pub convs: Vec<Conv2d>,
+    /// One BatchNorm per conv, or empty when BatchNorm is off.
+    pub norms: Vec<BatchNorm>,
+}
+
+impl CameraBranch {
+    /// Flattened features of gray images.
+    ///
+    /// # Shapes
+    /// - `image`: `[N, 1, 225, 225]`
+    /// - output: `[N, C·S·S]` (`[N, 4096]` by default)
+    pub fn forward(&self, image: Tensor<4>) -> Tensor<2> {
+        let mut x = image;
+        for (i, conv) in self.convs.iter().enumerate() {
+            x = relu(conv.forward(x));
+            if let Some(bn) = self.norms.get(i) {
+                x = bn.forward(x);
+            }
+        }
+        x.flatten(1, 3)
+    }
+}
+
+/// The Leddar branch: Linear → ReLU layers.
+#[derive(Module, Debug)]
+pub struct LeddarBranch {
+    /// Linear layers, input first.
+    pub layers: Vec<Linear>,
+}
+
+impl LeddarBranch {
+    /// Leddar features.
+    ///
+    /// # Shapes
+    /// - `leddar`: `[N, 16]`
+    /// - output: `[N, last ANN width]` (`[N, 32]` by default)
+    pub fn forward(&self, leddar: Tensor<2>) -> Tensor<2> {
+        let mut x = leddar;
+        for layer in &self.layers {
+            x = relu(layer.forward(x));
+        }
+        x
+    }
+}
+
+/// FusionNet (or one of its single-branch ablations). Build it with [`FusionNetConfig::init`].
+#[derive(Module, Debug)]
+pub struct FusionNet {
+    /// The CNN branch, when the camera is used.
+    pub camera: Option<CameraBranch>,
+    /// The ANN branch, when the Leddar is used.
+    pub leddar: Option<LeddarBranch>,
+    /// Head FC layers; ReLU between them, none after the last (logits).
+    pub head: Vec<Linear>,
+}
+
+impl FusionNet {
+    /// Logits [negative, positive] of a batch. An input whose branch the model lacks is ignored.
+    ///
+    /// # Shapes
+    /// - `image`: `[N, 1, 225, 225]` gray frames normalized by curb-data's preprocessing
+    /// - `leddar`: `[N, 16]` preprocessed Leddar channels
+    /// - output: `[N, 2]` logits
+    ///
+    /// # Panics
+    /// When an input that the model's branches need is `None` (check with
+    /// [`FusionNet::check_inputs`]).
+    pub fn forward(&self, image: Option<Tensor<4>>, leddar: Option<Tensor<2>>) -> Tensor<2> {
+        let mut feats = Vec::with_capacity(2);
+        if let Some(cam) = &self.camera {
+            let Some(image) = image else {
+                panic!("FusionNet has a camera branch but got no image input")
+            };
+            feats.push(cam.forward(image));
+        }
+        if let Some(led) = &self.leddar {
+            let Some(leddar) = leddar else {
+                panic!("FusionNet has a Leddar branch but got no leddar input")
+            };
+            feats.push(led.forward(leddar));
+        }
+        let mut x = if feats.len() == 1 {
+            feats.remove(0)
+        } else {
+            Tensor::cat(feats, 1)
+        };
+        let last = self.head.len().saturating_sub(1);
+        for (i, fc) in self.head.iter().enumerate() {
+            x = fc.forward(x);
+            if i < last {
+                x = relu(x);
+            }
+        }
+        x
+    }
+
+    /// The branches this network was built with.
+    pub fn branches(&self) -> Branches {
+        match (self.camera.is_some(), self.leddar.is_some()) {
+            (true, false) => Branches::Camera,
+            (false, true) => Branches::Leddar,
+            _ => Branches::Fusion,
+        }
+    }
+
+    /// Check that the inputs present cover the branches (an error names the missing stream).
+    pub fn check_inputs(&self, has_image: bool, has_leddar: bool) -> Result<()> {
+        if self.camera.is_some() && !has_image {
+            return Err(Error::Data(
+                "the model has a camera branch but the data has no camera frames".into(),
+            ));
+        }
+        if self.leddar.is_some() && !has_leddar {
+            return Err(Error::Data(
+                "the model has a Leddar branch but the data has no Leddar frames".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tiny(branches: Branches) -> FusionNetConfig {
+        FusionNetConfig::new()
+            .with_branches(branches)
+            .with_conv_channels(vec![2, 2, 2, 2, 2])
+            .with_ann_widths(vec![4, 4])
+            .with_head_widths(vec![8])
+    }
+
+    #[test]
+    fn default_widths_match_the_design() {
+        let c = FusionNetConfig::new();
+        assert_eq!(c.feature_side(), 8);
+        assert_eq!(c.camera_features(), 4096);
+        assert_eq!(c.leddar_features(), 32);
+        assert!(c.check().is_ok());
+    }
+
+    #[test]
+    fn forward_gives_two_logits_per_frame_for_every_branch_set() {
+        let device = Device::flex();
+        for b in Branches::ALL {
+            for bn in [false, true] {
+                let net = tiny(b).with_batchnorm(bn).init(&device);
+                assert_eq!(net.branches(), b);
+                let img = Tensor::<4>::zeros([3, 1, IMAGE_SIZE, IMAGE_SIZE], &device);
+                let led = Tensor::<2>::zeros([3, N_CHANNELS], &device);
+                let out = net.forward(Some(img), Some(led));
+                assert_eq!(out.dims(), [3, 2]);
+            }
+        }
+    }
+
+    #[test]
+    fn check_names_the_field() {
+        let c = FusionNetConfig::new().with_conv_channels(vec![]);
+        match c.check() {
+            Err(Error::Config { key, .. }) => assert_eq!(key, "model.conv_channels"),
+            other => panic!("expected a config error, got {other:?}"),
+        }
+        let c = FusionNetConfig::new()
+            .with_branches(Branches::Leddar)
+            .with_conv_channels(vec![]);
+        assert!(
+            c.check().is_ok(),
+            "the camera widths do not matter without a camera"
+        );
+        let c = FusionNetConfig::new().with_ann_widths(vec![3, 0]);
+        assert!(c.check().is_err());
+    }
+
+    #[test]
+    fn missing_input_is_reported() {
+        let device = Device::flex();
+        let net = tiny(Branches::Fusion).init(&device);
+        assert!(net.check_inputs(true, false).is_err());
+        assert!(net.check_inputs(false, true).is_err());
+        assert!(net.check_inputs(true, true).is_ok());
+        let net = tiny(Branches::Leddar).init(&device);
+        assert!(net.check_inputs(false, true).is_ok());
+    }
+}

@@ -1,0 +1,663 @@
+//! The training loop: AdamW (decoupled weight decay), softmax cross-entropy, constant / cosine /
+//! step learning rate, optional per-tensor gradient-norm clipping, early stopping on val loss,
+//! curriculum stages, NaN guard, and the run directory (`config.toml`, `results.csv`, plots,
+//! `weights/{last,best}.ckpt`, `metrics.json`).
+//!
+//! Determinism: the weights come from `device.seed(seed)`; the epoch's shuffle, by-label pairing
+//! draw and stage filter are pure functions of (seed, epoch), so a run resumed from
+//! `weights/last.ckpt` (model + optimizer + progress) follows the uninterrupted run exactly.
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::nn::loss::CrossEntropyLossConfig;
+use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+use burn::tensor::Bytes;
+use curb_data::Label;
+use curb_report::{Prediction, Report};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::checkpoint::{self, Checkpoint, Header, Progress};
+use crate::config::TrainConfig;
+use crate::data::{Batch, Prepared};
+use crate::error::{Error, Result};
+use crate::model::{FusionNet, IMAGE_SIZE, N_CHANNELS};
+
+/// Frames per forward pass during validation.
+const VAL_CHUNK: usize = 64;
+/// The header line of results.csv.
+pub const RESULTS_HEADER: &str = "epoch,time_s,stage,train_loss,train_acc,val_loss,val_acc,val_precision_pos,val_recall_pos,val_f1_pos,val_precision_neg,val_recall_neg,val_f1_neg,lr";
+
+/// One row of results.csv.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpochRow {
+    /// 1-based epoch.
+    pub epoch: usize,
+    /// Wall time since the run started (summed over resumed sessions), seconds.
+    pub time_s: f64,
+    /// Curriculum stage name (`all` without a curriculum).
+    pub stage: String,
+    /// Mean train loss of the epoch.
+    pub train_loss: f64,
+    /// Train accuracy of the epoch (running, with the weights of each step).
+    pub train_acc: f64,
+    /// Val loss.
+    pub val_loss: f64,
+    /// Val accuracy.
+    pub val_acc: f64,
+    /// Val precision of `positive`.
+    pub val_precision_pos: f64,
+    /// Val recall of `positive`.
+    pub val_recall_pos: f64,
+    /// Val F1 of `positive`.
+    pub val_f1_pos: f64,
+    /// Val precision of `negative`.
+    pub val_precision_neg: f64,
+    /// Val recall of `negative`.
+    pub val_recall_neg: f64,
+    /// Val F1 of `negative`.
+    pub val_f1_neg: f64,
+    /// Learning rate at the epoch's last step.
+    pub lr: f64,
+}
+
+impl EpochRow {
+    /// The CSV line (no newline).
+    pub fn to_csv(&self) -> String {
+        format!(
+            "{},{:.3},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6e}",
+            self.epoch,
+            self.time_s,
+            self.stage,
+            self.train_loss,
+            self.train_acc,
+            self.val_loss,
+            self.val_acc,
+            self.val_precision_pos,
+            self.val_recall_pos,
+            self.val_f1_pos,
+            self.val_precision_neg,
+            self.val_recall_neg,
+            self.val_f1_neg,
+            self.lr
+        )
+    }
+}
+
+/// What the training loop reports while it runs (the CLI draws a bar or prints lines).
+pub trait Observer {
+    /// An epoch starts with `steps` optimizer steps.
+    fn epoch_start(&mut self, _epoch: usize, _epochs: usize, _steps: usize) {}
+    /// `done` steps of the epoch are finished; `loss` is the running mean.
+    fn step(&mut self, _done: usize, _loss: f64) {}
+    /// The epoch ended (after validation and checkpointing).
+    fn epoch_end(&mut self, _row: &EpochRow, _best: bool) {}
+    /// A note for the user (warnings, early stop, resume).
+    fn note(&mut self, _msg: &str) {}
+}
+
+/// An observer that prints nothing.
+pub struct Silent;
+impl Observer for Silent {}
+
+/// Extra checkpoint state kept in the `last`/`best` header's `run_config` sibling fields.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+struct History {
+    rows: Vec<EpochRow>,
+}
+
+/// The result of a training run.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    /// The run directory.
+    pub run_dir: PathBuf,
+    /// All results.csv rows.
+    pub rows: Vec<EpochRow>,
+    /// Epoch of the best val loss.
+    pub best_epoch: usize,
+    /// Val report of the best epoch.
+    pub best_report: Option<Report>,
+    /// Whether early stopping ended the run.
+    pub early_stopped: bool,
+}
+
+/// Paths inside a run directory.
+#[derive(Debug, Clone)]
+pub struct RunPaths {
+    /// The run directory.
+    pub dir: PathBuf,
+}
+
+impl RunPaths {
+    /// `weights/last.ckpt`.
+    pub fn last(&self) -> PathBuf {
+        self.dir.join("weights").join("last.ckpt")
+    }
+    /// `weights/best.ckpt`.
+    pub fn best(&self) -> PathBuf {
+        self.dir.join("weights").join("best.ckpt")
+    }
+    /// `config.toml`.
+    pub fn config(&self) -> PathBuf {
+        self.dir.join("config.toml")
+    }
+    /// `results.csv`.
+    pub fn results(&self) -> PathBuf {
+        self.dir.join("results.csv")
+    }
+}
+
+/// Pick the run directory `project/name` (`exp`, `exp2`, … when `name` is taken and not
+/// `exist_ok`).
+pub fn next_run_dir(project: &Path, name: &str, exist_ok: bool) -> PathBuf {
+    let first = project.join(name);
+    if exist_ok || !first.exists() {
+        return first;
+    }
+    (2..)
+        .map(|i| project.join(format!("{name}{i}")))
+        .find(|p| !p.exists())
+        .unwrap_or(first)
+}
+
+/// The most recently modified run under `project` that has a `weights/last.ckpt`.
+pub fn latest_run(project: &Path) -> Option<PathBuf> {
+    let rd = std::fs::read_dir(project).ok()?;
+    rd.filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| p.join("weights").join("last.ckpt").is_file())
+        .max_by_key(|p| {
+            std::fs::metadata(p.join("weights").join("last.ckpt"))
+                .and_then(|m| m.modified())
+                .ok()
+        })
+}
+
+/// Set the size of rayon's global pool (burn-flex's threads); 0 = all cores. Only the first call
+/// in a process takes effect.
+pub fn set_threads(threads: usize) {
+    let mut b = rayon::ThreadPoolBuilder::new();
+    if threads > 0 {
+        b = b.num_threads(threads);
+    }
+    let _ = b.build_global();
+}
+
+fn epoch_rng(seed: u64, epoch: usize, salt: u64) -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(seed ^ salt ^ (epoch as u64 + 1).wrapping_mul(0xD6E8_FEB8_6659_FD93))
+}
+
+/// The optimizer a config asks for.
+pub fn optimizer(cfg: &TrainConfig) -> ModuleOptimizer {
+    let mut c = AdamWConfig::new()
+        .with_weight_decay(cfg.train.weight_decay as f32)
+        .with_epsilon(1e-8);
+    if cfg.train.grad_clip > 0.0 {
+        c = c.with_grad_clipping(Some(burn::optim::GradientClippingConfig::Norm(
+            cfg.train.grad_clip as f32,
+        )));
+    }
+    c.init()
+}
+
+/// Tensors of a batch on `device`.
+pub fn batch_tensors(
+    b: &Batch,
+    device: &Device,
+) -> (Option<Tensor<4>>, Option<Tensor<2>>, Tensor<1, Int>) {
+    let img = (!b.images.is_empty()).then(|| {
+        Tensor::<4>::from_data(
+            TensorData::new(b.images.clone(), [b.n, 1, IMAGE_SIZE, IMAGE_SIZE]),
+            device,
+        )
+    });
+    let led = (!b.leddar.is_empty()).then(|| {
+        Tensor::<2>::from_data(TensorData::new(b.leddar.clone(), [b.n, N_CHANNELS]), device)
+    });
+    let labels: Vec<i64> = b.labels.iter().map(|&l| l as i64).collect();
+    let y = Tensor::<1, Int>::from_data(TensorData::new(labels, [b.n]), device);
+    (img, led, y)
+}
+
+fn to_vec_f32(t: Tensor<2>) -> Result<Vec<f32>> {
+    t.into_data()
+        .into_vec::<f32>()
+        .map_err(|e| Error::Internal(format!("reading a tensor: {e:?}")))
+}
+
+/// One optimizer step: returns the updated model, the batch's mean loss and correct count.
+pub fn train_step(
+    model: FusionNet,
+    optim: &mut ModuleOptimizer,
+    batch: &Batch,
+    lr: f64,
+    device: &Device,
+) -> Result<(FusionNet, f32, usize)> {
+    let (img, led, y) = batch_tensors(batch, device);
+    let logits = model.forward(img, led);
+    let loss = CrossEntropyLossConfig::new()
+        .init(device)
+        .forward(logits.clone(), y);
+    let loss_v: f32 = loss
+        .clone()
+        .into_data()
+        .into_vec::<f32>()
+        .ok()
+        .and_then(|v| v.first().copied())
+        .unwrap_or(f32::NAN);
+    if !loss_v.is_finite() {
+        return Ok((model, loss_v, 0));
+    }
+    let pred = to_vec_f32(logits.detach())?;
+    let correct = pred
+        .chunks_exact(2)
+        .zip(&batch.labels)
+        .filter(|(l, y)| usize::from(l[1] > l[0]) == **y)
+        .count();
+    let grads = GradientsParams::from_grads(loss.backward(), &model);
+    let model = optim.step(lr, model, grads);
+    Ok((model, loss_v, correct))
+}
+
+/// Logits of `idx` with a validation-mode model (on the plain device).
+pub fn predict(
+    model: &FusionNet,
+    data: &Prepared,
+    idx: &[usize],
+    device: &Device,
+) -> Result<Vec<[f32; 2]>> {
+    let mut out = Vec::with_capacity(idx.len());
+    let mut b = Batch::default();
+    for chunk in idx.chunks(VAL_CHUNK) {
+        data.fill(chunk, &mut b);
+        let (img, led, _) = batch_tensors(&b, device);
+        let v = to_vec_f32(model.forward(img, led))?;
+        out.extend(v.chunks_exact(2).map(|c| [c[0], c[1]]));
+    }
+    Ok(out)
+}
+
+/// Mean softmax cross-entropy of logits against labels (f64, stable).
+pub fn mean_ce(logits: &[[f32; 2]], labels: &[usize]) -> f64 {
+    if logits.is_empty() {
+        return 0.0;
+    }
+    let s: f64 = logits
+        .iter()
+        .zip(labels)
+        .map(|(l, &y)| {
+            let (a, b) = (l[0] as f64, l[1] as f64);
+            let m = a.max(b);
+            let lse = m + ((a - m).exp() + (b - m).exp()).ln();
+            lse - if y == 0 { a } else { b }
+        })
+        .sum();
+    s / logits.len() as f64
+}
+
+/// Predictions (for curb-report) of `idx` from their logits, with session/timestamp/tags.
+pub fn predictions(data: &Prepared, idx: &[usize], logits: &[[f32; 2]]) -> Vec<Prediction> {
+    idx.iter()
+        .zip(logits)
+        .map(|(&i, l)| {
+            let s = &data.samples[i];
+            let mut p = Prediction::from_logits(s.label, *l, data.sample_id(i));
+            p.session = s.session.clone();
+            p.timestamp_ms = s.timestamp_ms;
+            p.tags = s.tags.clone();
+            p
+        })
+        .collect()
+}
+
+/// Train according to `cfg` into `run_dir`. With `resume`, continue from its
+/// `weights/last.ckpt` (whose config must equal `cfg`; the caller checks and reports diffs).
+pub fn train(
+    cfg: &TrainConfig,
+    data: &mut Prepared,
+    run_dir: &Path,
+    resume: bool,
+    obs: &mut dyn Observer,
+) -> Result<Outcome> {
+    let paths = RunPaths {
+        dir: run_dir.to_path_buf(),
+    };
+    let cfg_text = cfg.to_toml()?;
+    let plain = crate::default_device();
+    let device = plain.clone().autodiff();
+    let net_cfg = cfg.model.to_burn();
+    net_cfg.check()?;
+
+    let (mut model, mut optim, mut progress, mut history) = if resume {
+        let ck = Checkpoint::read(&paths.last())?;
+        if ck.header.run_config != cfg_text {
+            let old: TrainConfig =
+                toml::from_str(&ck.header.run_config).map_err(|e| Error::Resume {
+                    run: run_dir.to_path_buf(),
+                    message: format!("its checkpoint config does not parse: {e}"),
+                })?;
+            let d = crate::config::diff(&old, cfg);
+            if !d.is_empty() {
+                return Err(Error::Resume {
+                    run: run_dir.to_path_buf(),
+                    message: format!(
+                        "the config differs from the run's (run → given):\n  {}",
+                        d.join("\n  ")
+                    ),
+                });
+            }
+        }
+        let model = ck.load_model(&paths.last(), &device)?;
+        let optim_bytes = ck.section("optimizer").ok_or_else(|| Error::Checkpoint {
+            path: paths.last(),
+            message: "no optimizer section (not a `last` checkpoint?)".into(),
+        })?;
+        let optim = optimizer(cfg)
+            .from_bytes(Bytes::from_bytes_vec(optim_bytes.to_vec()))
+            .map_err(|e| Error::Checkpoint {
+                path: paths.last(),
+                message: format!("optimizer section: {e}"),
+            })?;
+        let history: History = ck
+            .section("history")
+            .map(serde_json::from_slice)
+            .transpose()
+            .map_err(|e| Error::Checkpoint {
+                path: paths.last(),
+                message: format!("history section: {e}"),
+            })?
+            .unwrap_or_default();
+        obs.note(&format!(
+            "resuming {} from epoch {} (step {})",
+            run_dir.display(),
+            ck.header.progress.epoch,
+            ck.header.progress.step
+        ));
+        (model, optim, ck.header.progress, history)
+    } else {
+        std::fs::create_dir_all(run_dir.join("weights"))
+            .map_err(|e| Error::io(run_dir.join("weights"), e))?;
+        checkpoint::atomic_write(&paths.config(), cfg_text.as_bytes())?;
+        device.seed(cfg.train.seed);
+        (
+            net_cfg.init(&device),
+            optimizer(cfg),
+            Progress::default(),
+            History::default(),
+        )
+    };
+    model.check_inputs(data.has_camera(), data.has_leddar())?;
+    let run_id = run_dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let header = |progress: Progress| Header {
+        format: "curbfuse-checkpoint".into(),
+        writer_version: env!("CARGO_PKG_VERSION").into(),
+        model: net_cfg.clone(),
+        preprocess: cfg.preprocess,
+        preprocess_version: curb_data::preprocess::PREPROCESS_VERSION,
+        run_config: cfg_text.clone(),
+        run_id: run_id.clone(),
+        progress,
+        sections: vec![],
+    };
+
+    let bs = cfg.train.batch_size;
+    let epochs = cfg.train.epochs;
+    let time_base = history.rows.last().map_or(0.0, |r| r.time_s);
+    let started = Instant::now();
+    let mut best_report: Option<Report> = None;
+    let mut early_stopped = false;
+    let mut batch = Batch::default();
+    let val_labels: Vec<usize> = data
+        .val
+        .iter()
+        .map(|&i| data.samples[i].label.index())
+        .collect();
+
+    for epoch in progress.epoch..epochs {
+        data.redraw(cfg.train.seed, epoch)?;
+        let stage = cfg.stage(epoch);
+        let mut order: Vec<usize> = data
+            .train
+            .iter()
+            .copied()
+            .filter(|&i| stage.is_none_or(|s| s.accepts(&data.samples[i].tags)))
+            .collect();
+        if order.is_empty() {
+            return Err(Error::Data(format!(
+                "curriculum stage `{}` matches no train frame",
+                stage.map_or("", |s| s.name.as_str())
+            )));
+        }
+        order.shuffle(&mut epoch_rng(cfg.train.seed, epoch, 0x5348_5546));
+        let mut steps = order.len().div_ceil(bs);
+        if cfg.train.max_train_batches > 0 {
+            steps = steps.min(cfg.train.max_train_batches);
+        }
+        // The schedule's steps per epoch: that of the full train set, so stages do not bend it.
+        let mut spe = data.train.len().div_ceil(bs) as u64;
+        if cfg.train.max_train_batches > 0 {
+            spe = spe.min(cfg.train.max_train_batches as u64);
+        }
+        obs.epoch_start(epoch + 1, epochs, steps);
+        let (mut loss_sum, mut correct, mut seen) = (0.0f64, 0usize, 0usize);
+        let mut lr = 0.0;
+        for (k, chunk) in order.chunks(bs).take(steps).enumerate() {
+            lr = cfg.lr_at(epoch, progress.step, spe);
+            data.fill(chunk, &mut batch);
+            let (m, loss, ok) = train_step(model, &mut optim, &batch, lr, &device)?;
+            model = m;
+            if !loss.is_finite() {
+                return Err(Error::NonFinite {
+                    value: loss,
+                    epoch: epoch + 1,
+                    step: progress.step,
+                    kept: paths.last(),
+                });
+            }
+            progress.step += 1;
+            loss_sum += loss as f64 * batch.n as f64;
+            correct += ok;
+            seen += batch.n;
+            obs.step(k + 1, loss_sum / seen as f64);
+        }
+
+        // Validation with BatchNorm's running stats.
+        let vm = model.valid();
+        let logits = predict(&vm, data, &data.val, &plain)?;
+        let val_loss = mean_ce(&logits, &val_labels);
+        if !val_loss.is_finite() {
+            return Err(Error::NonFinite {
+                value: val_loss as f32,
+                epoch: epoch + 1,
+                step: progress.step,
+                kept: paths.last(),
+            });
+        }
+        let preds = predictions(data, &data.val, &logits);
+        let report = curb_report::evaluate(&preds);
+        let pos = report.class(Label::Positive);
+        let neg = report.class(Label::Negative);
+        let row = EpochRow {
+            epoch: epoch + 1,
+            time_s: time_base + started.elapsed().as_secs_f64(),
+            stage: stage.map_or_else(|| "all".to_string(), |s| s.name.clone()),
+            train_loss: loss_sum / seen.max(1) as f64,
+            train_acc: correct as f64 / seen.max(1) as f64,
+            val_loss,
+            val_acc: report.accuracy,
+            val_precision_pos: pos.precision,
+            val_recall_pos: pos.recall,
+            val_f1_pos: pos.f1,
+            val_precision_neg: neg.precision,
+            val_recall_neg: neg.recall,
+            val_f1_neg: neg.f1,
+            lr,
+        };
+        history.rows.push(row.clone());
+        progress.epoch = epoch + 1;
+        let improved = progress.best_val_loss.is_none_or(|b| val_loss < b);
+        if improved {
+            progress.best_val_loss = Some(val_loss);
+            progress.best_epoch = epoch + 1;
+            progress.epochs_without_improvement = 0;
+        } else {
+            progress.epochs_without_improvement += 1;
+        }
+
+        let model_bytes = checkpoint::model_bytes(&model)?;
+        let hist_bytes =
+            serde_json::to_vec(&history).map_err(|e| Error::Internal(format!("history: {e}")))?;
+        if improved {
+            Checkpoint {
+                header: header(progress),
+                sections: vec![("model".into(), model_bytes.clone())],
+            }
+            .write(&paths.best())?;
+            write_best_artifacts(run_dir, data, &report, &preds, epoch + 1)?;
+            best_report = Some(report);
+        }
+        let optim_bytes = optim
+            .into_bytes()
+            .map_err(|e| Error::Internal(format!("serializing the optimizer: {e}")))?;
+        // `last` is written after `best`, so a `last` always has its `best` on disk.
+        Checkpoint {
+            header: header(progress),
+            sections: vec![
+                ("model".into(), model_bytes),
+                ("optimizer".into(), optim_bytes.to_vec()),
+                ("history".into(), hist_bytes),
+            ],
+        }
+        .write(&paths.last())?;
+        write_results(run_dir, &history.rows)?;
+        obs.epoch_end(&row, improved);
+
+        if cfg.train.patience > 0 && progress.epochs_without_improvement >= cfg.train.patience {
+            obs.note(&format!(
+                "early stop: val loss has not improved for {} epochs (best {:.5} at epoch {})",
+                progress.epochs_without_improvement,
+                progress.best_val_loss.unwrap_or(f64::NAN),
+                progress.best_epoch
+            ));
+            early_stopped = true;
+            break;
+        }
+    }
+    if best_report.is_none() && paths.best().is_file() {
+        best_report = read_metrics(run_dir);
+    }
+    Ok(Outcome {
+        run_dir: run_dir.to_path_buf(),
+        rows: history.rows,
+        best_epoch: progress.best_epoch,
+        best_report,
+        early_stopped,
+    })
+}
+
+fn read_metrics(run_dir: &Path) -> Option<Report> {
+    let text = std::fs::read_to_string(run_dir.join("metrics.json")).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
+/// Write results.csv (header + rows) and results.png.
+pub fn write_results(run_dir: &Path, rows: &[EpochRow]) -> Result<()> {
+    let mut s = String::from(RESULTS_HEADER);
+    s.push('\n');
+    for r in rows {
+        s.push_str(&r.to_csv());
+        s.push('\n');
+    }
+    checkpoint::atomic_write(&run_dir.join("results.csv"), s.as_bytes())?;
+    use curb_report::plots::{Curve, plot_curves};
+    let curve = |name: &str, f: &dyn Fn(&EpochRow) -> f64| Curve {
+        name: name.to_string(),
+        points: rows.iter().map(|r| (r.epoch as f64, f(r))).collect(),
+    };
+    plot_curves(
+        &run_dir.join("results.png"),
+        &[
+            (
+                "loss",
+                vec![
+                    curve("train", &|r| r.train_loss),
+                    curve("val", &|r| r.val_loss),
+                ],
+            ),
+            (
+                "accuracy",
+                vec![
+                    curve("train", &|r| r.train_acc),
+                    curve("val", &|r| r.val_acc),
+                ],
+            ),
+        ],
+    )?;
+    Ok(())
+}
+
+/// metrics.json (`{"epoch", …Report}`), confusion_matrix.png and val_errors.png of an epoch.
+pub fn write_best_artifacts(
+    run_dir: &Path,
+    data: &Prepared,
+    report: &Report,
+    preds: &[Prediction],
+    epoch: usize,
+) -> Result<()> {
+    let mut v =
+        serde_json::to_value(report).map_err(|e| Error::Internal(format!("metrics.json: {e}")))?;
+    if let Some(o) = v.as_object_mut() {
+        o.insert("epoch".into(), serde_json::Value::from(epoch));
+    }
+    let text = serde_json::to_string_pretty(&v)
+        .map_err(|e| Error::Internal(format!("metrics.json: {e}")))?;
+    checkpoint::atomic_write(&run_dir.join("metrics.json"), text.as_bytes())?;
+    curb_report::plots::plot_confusion(&run_dir.join("confusion_matrix.png"), report)?;
+    let frames = worst_errors(data, &data.val, preds, 16);
+    curb_report::plots::plot_errors(&run_dir.join("val_errors.png"), &frames)?;
+    Ok(())
+}
+
+/// The `k` most confidently wrong predictions of `idx` as error-grid frames.
+pub fn worst_errors(
+    data: &Prepared,
+    idx: &[usize],
+    preds: &[Prediction],
+    k: usize,
+) -> Vec<curb_report::plots::ErrorFrame> {
+    let mut wrong: Vec<(f32, usize, &Prediction)> = idx
+        .iter()
+        .zip(preds)
+        .filter(|(_, p)| p.predicted != p.truth)
+        .map(|(&i, p)| {
+            let conf = if p.truth == Label::Positive {
+                1.0 - p.p_positive
+            } else {
+                p.p_positive
+            };
+            (conf, i, p)
+        })
+        .collect();
+    wrong.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+    wrong
+        .into_iter()
+        .take(k)
+        .map(|(_, i, p)| curb_report::plots::ErrorFrame {
+            image: data.gray(i).map(|g| g.to_vec()),
+            leddar: data.leddar_distances(i),
+            caption: format!(
+                "truth {}, p(pos)={:.2}, {}",
+                p.truth,
+                p.p_positive,
+                data.sample_id(i)
+            ),
+        })
+        .collect()
+}

@@ -1,0 +1,151 @@
+//! burn vs tract parity of the ONNX export: the exported file, loaded by curb-infer (tract),
+//! gives the burn model's logits to ≤ 1e-4 max abs difference, for fusion and single-branch
+//! models (with and without BatchNorm), at batch 1 and batch > 1, on random and on structured
+//! image-like frames.
+use burn::module::Module;
+use burn::prelude::*;
+use curb_data::preprocess::IMAGE_PIXELS;
+use curb_data::{GrayFrame, N_CHANNELS, Preprocess};
+use curb_infer::{Batch, InferOptions, OnnxModel};
+use curb_model::export::{export_onnx, io_branches};
+use curb_model::{Branches, FusionNet, FusionNetConfig};
+
+const TOL: f32 = 1e-4;
+
+type R<T> = std::result::Result<T, Box<dyn std::error::Error>>;
+
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> f32 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 40) as f32 / (1u64 << 24) as f32
+    }
+}
+
+/// A curb-like gray frame: a vertical brightness gradient, a step edge at a frame-dependent row
+/// and texture noise.
+fn structured(seed: u64) -> GrayFrame {
+    let mut r = Rng(seed.wrapping_mul(0x9E37_79B9) | 1);
+    let edge = 60 + (seed as usize * 37) % 120;
+    GrayFrame(
+        (0..IMAGE_PIXELS)
+            .map(|i| {
+                let (y, x) = (i / 225, i % 225);
+                let base = if y > edge + x / 8 { 170.0 } else { 90.0 };
+                (base + 0.2 * y as f32 + 25.0 * r.next()).clamp(0.0, 255.0) as u8
+            })
+            .collect(),
+    )
+}
+
+fn burn_logits(net: &FusionNet, b: &Batch, br: curb_infer::Branches) -> Vec<[f32; 2]> {
+    let device = curb_model::default_device();
+    let n = b.len();
+    let img = br.uses_image().then(|| {
+        Tensor::<4>::from_data(
+            TensorData::new(b.image().to_vec(), [n, 1, 225, 225]),
+            &device,
+        )
+    });
+    let led = br.uses_leddar().then(|| {
+        Tensor::<2>::from_data(
+            TensorData::new(b.leddar().to_vec(), [n, N_CHANNELS]),
+            &device,
+        )
+    });
+    let v: Vec<f32> = match net.forward(img, led).into_data().into_vec() {
+        Ok(v) => v,
+        Err(e) => panic!("burn logits: {e:?}"),
+    };
+    v.chunks_exact(2).map(|c| [c[0], c[1]]).collect()
+}
+
+fn max_diff(a: &[[f32; 2]], b: &[[f32; 2]]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .flat_map(|(x, y)| [(x[0] - y[0]).abs(), (x[1] - y[1]).abs()])
+        .fold(0.0, f32::max)
+}
+
+fn check(branches: Branches, batchnorm: bool, seed: u64) -> R<f32> {
+    let device = curb_model::default_device();
+    device.seed(seed);
+    let net = FusionNetConfig::new()
+        .with_branches(branches)
+        .with_batchnorm(batchnorm)
+        .init(&device)
+        .valid();
+    let io = io_branches(branches);
+    let meta = curb_infer::ModelMeta::new("test", Preprocess::default(), io, "parity");
+    let ex = export_onnx(&net, &meta, &device)?;
+    let dir = tempfile::tempdir()?;
+    let path = dir.path().join("m.onnx");
+    std::fs::write(&path, &ex.bytes)?;
+    let mut model = OnnxModel::load(&path, InferOptions::default())?;
+    assert_eq!(model.fixed_batch(), None, "batch axis must be symbolic");
+
+    let pre = Preprocess::default();
+    let mut rng = Rng(seed * 7919 + 13);
+    let mut worst = 0.0f32;
+    // Random normalized inputs (batch 6), then structured frames through curb-data's
+    // preprocessing (batch 5), each also frame by frame (batch 1).
+    let mut random = Batch::new();
+    for _ in 0..6 {
+        let img: Vec<f32> = (0..IMAGE_PIXELS).map(|_| rng.next() * 2.0 - 1.0).collect();
+        let led: Vec<f32> = (0..N_CHANNELS).map(|_| rng.next() * 4.0 - 1.0).collect();
+        random.push_normalized(io, Some(img.as_slice()), Some(led.as_slice()))?;
+    }
+    let mut real = Batch::new();
+    for s in 0..5 {
+        let mut d = [None; N_CHANNELS];
+        for (i, v) in d.iter_mut().enumerate() {
+            if (i + s) % 6 != 0 {
+                *v = Some(0.8 + 0.15 * i as f32 + 0.3 * rng.next());
+            }
+        }
+        real.push(io, &pre, Some(&structured(s as u64 + seed)), Some(&d))?;
+    }
+    for batch in [&random, &real] {
+        let want = burn_logits(&net, batch, io);
+        let got = model.run(batch)?;
+        worst = worst.max(max_diff(&got, &want));
+        for i in 0..batch.len() {
+            let mut one = Batch::new();
+            let (im, le) = (
+                batch.image().get(i * IMAGE_PIXELS..(i + 1) * IMAGE_PIXELS),
+                batch.leddar().get(i * N_CHANNELS..(i + 1) * N_CHANNELS),
+            );
+            one.push_normalized(io, im, le)?;
+            let g1 = model.run(&one)?;
+            worst = worst.max(max_diff(&g1, &want[i..i + 1]));
+        }
+    }
+    assert!(
+        worst <= TOL,
+        "{branches} bn={batchnorm}: max |burn - tract| = {worst:e} > {TOL:e}"
+    );
+    eprintln!("{branches} bn={batchnorm}: max |burn - tract| = {worst:e}");
+    Ok(worst)
+}
+
+#[test]
+fn fusion_matches() -> R<()> {
+    check(Branches::Fusion, false, 1)?;
+    check(Branches::Fusion, true, 2)?;
+    Ok(())
+}
+
+#[test]
+fn camera_only_matches() -> R<()> {
+    check(Branches::Camera, false, 3)?;
+    Ok(())
+}
+
+#[test]
+fn leddar_only_matches() -> R<()> {
+    check(Branches::Leddar, false, 4)?;
+    Ok(())
+}

@@ -1,0 +1,18 @@
+//! Evaluation reports shared by every model kind (burn weights, ONNX under tract, the iGPR
+//! baseline): confusion matrix, per-class precision/recall/F1, per-tag slices, a sequence
+//! warning policy, comparison tables, and PNG plots (feature `plots`).
+//!
+//! Everything after the logits goes through [`evaluate`], so the same frames give the same report
+//! whichever runtime produced the logits.
+
+pub mod compare;
+pub mod error;
+pub mod metrics;
+#[cfg(feature = "plots")]
+pub mod plots;
+pub mod policy;
+
+pub use compare::ComparisonTable;
+pub use error::{Error, Result};
+pub use metrics::{ClassMetrics, Prediction, Report, SliceReport, evaluate, softmax2};
+pub use policy::{KOfN, PolicyReport, evaluate_policy};

@@ -1,0 +1,161 @@
+//! CLI tests: `curbfuse features` on a Leddar-only dataset written by hand to the spec.
+use std::path::Path;
+
+use crate::util::{curbfuse_fails, curbfuse_ok, tempdir};
+
+const ANGLES: [f64; 16] = [
+    30.0, 32.0, 34.0, 36.0, 38.0, 40.0, 42.0, 44.0, 46.0, 48.0, 50.0, 52.0, 54.0, 56.0, 58.0, 60.0,
+];
+const H: f64 = 0.9;
+
+/// One leddar.csv row: pavement up to `edge_m`, then `drop_m` lower; `empty` channels no echo.
+fn row(label: &str, ts: i64, edge_m: f64, drop_m: f64, empty: &[usize]) -> String {
+    let mut cells = vec![label.to_string(), "walk1".into(), ts.to_string()];
+    for (c, a) in ANGLES.iter().enumerate() {
+        let (s, t) = (a.to_radians().sin(), a.to_radians().tan());
+        let h = if H / t > edge_m { H + drop_m } else { H };
+        if empty.contains(&c) {
+            cells.push(String::new());
+        } else {
+            cells.push(format!("{:.4}", h / s + 0.004 * (c as f64 * 2.399).sin()));
+        }
+    }
+    cells.join(",")
+}
+
+fn write_dataset(dir: &Path) {
+    let angles: Vec<String> = ANGLES.iter().map(|a| format!("{a:.1}")).collect();
+    let toml = format!(
+        "spec_version = 1\nname = \"hand\"\n\n[leddar]\nmount_height_m = {H}\nchannel_depression_deg = [{}]\n",
+        angles.join(", ")
+    );
+    let mut csv = String::from("label,session,timestamp_ms");
+    for c in 1..=16 {
+        csv.push_str(&format!(",d{c:02}"));
+    }
+    csv.push('\n');
+    for r in [
+        row("negative", 0, 10.0, 0.0, &[]),
+        row("positive", 100, 1.0, 0.12, &[]),
+        row("negative", 200, 10.0, 0.0, &[3, 7]),
+        row("positive", 300, 0.9, 0.15, &[0]),
+        row("negative", 400, 10.0, 0.0, &(0..16).collect::<Vec<_>>()),
+    ] {
+        csv.push_str(&r);
+        csv.push('\n');
+    }
+    for (name, text) in [("dataset.toml", toml), ("leddar.csv", csv)] {
+        if let Err(e) = std::fs::write(dir.join(name), text) {
+            panic!("cannot write {name}: {e}");
+        }
+    }
+}
+
+#[test]
+fn features_csv_has_one_row_per_frame_and_empty_cells_for_undefined() {
+    let tmp = tempdir();
+    let data = tmp.path().join("ds");
+    if let Err(e) = std::fs::create_dir(&data) {
+        panic!("mkdir: {e}");
+    }
+    write_dataset(&data);
+    let out = tmp.path().join("f.csv");
+    let stdout = curbfuse_ok(tmp.path(), &["features", "--data", "ds", "--out", "f.csv"]);
+    assert!(stdout.contains("5 frames"), "{stdout}");
+    let text = match std::fs::read_to_string(&out) {
+        Ok(t) => t,
+        Err(e) => panic!("no CSV: {e}"),
+    };
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(
+        lines[0],
+        "session,timestamp_ms,label,step_detected,step_height_m,step_distance_m,n_inliers,\
+         n_below,n_above,residual_rms_m,slope,n_no_echo"
+    );
+    assert_eq!(lines.len(), 6);
+    let cols = |i: usize| -> Vec<&str> { lines[i].split(',').collect() };
+    // Flat frame: no step, the step cells are empty.
+    let r = cols(1);
+    assert_eq!(&r[..4], &["walk1", "0", "negative", "0"]);
+    assert_eq!(r[4], "");
+    assert_eq!(r[6], "16");
+    // Step frame: a 12 cm drop near 1 m.
+    let r = cols(2);
+    assert_eq!(r[3], "1");
+    let h: f64 = r[4].parse().unwrap_or(f64::NAN);
+    let d: f64 = r[5].parse().unwrap_or(f64::NAN);
+    assert!((h - 0.12).abs() < 0.015, "height {h}");
+    assert!((d - 1.0).abs() < 0.1, "distance {d}");
+    assert_eq!(cols(3)[11], "2");
+    // All channels empty: every feature but n_no_echo undefined.
+    let r = cols(5);
+    assert!(r[3..11].iter().all(|c| c.is_empty()), "{r:?}");
+    assert_eq!(r[11], "16");
+    assert!(!text.contains("NaN"));
+}
+
+#[test]
+fn features_plot_writes_a_png() {
+    let tmp = tempdir();
+    let data = tmp.path().join("ds");
+    if let Err(e) = std::fs::create_dir(&data) {
+        panic!("mkdir: {e}");
+    }
+    write_dataset(&data);
+    curbfuse_ok(
+        tmp.path(),
+        &[
+            "features",
+            "--data",
+            "ds",
+            "--plot",
+            "1",
+            "--plot-out",
+            "p.png",
+        ],
+    );
+    let img = match image::open(tmp.path().join("p.png")) {
+        Ok(i) => i.to_rgb8(),
+        Err(e) => panic!("bad PNG: {e}"),
+    };
+    assert_eq!(img.dimensions(), (900, 600));
+    // Something other than the white background was drawn (points, profile, text).
+    let non_white = img.pixels().filter(|p| p.0 != [255, 255, 255]).count();
+    assert!(non_white > 5000, "{non_white} non-white pixels");
+    // Out-of-range frame index and missing options are bad input (exit 2).
+    let err = curbfuse_fails(tmp.path(), &["features", "--data", "ds", "--plot", "99"], 2);
+    assert!(err.contains("5 Leddar frames"), "{err}");
+    curbfuse_fails(tmp.path(), &["features", "--data", "ds"], 2);
+}
+
+#[test]
+fn features_rejects_bad_params_file() {
+    let tmp = tempdir();
+    let data = tmp.path().join("ds");
+    if let Err(e) = std::fs::create_dir(&data) {
+        panic!("mkdir: {e}");
+    }
+    write_dataset(&data);
+    if let Err(e) = std::fs::write(tmp.path().join("p.toml"), "t_d = -1.0\n") {
+        panic!("{e}");
+    }
+    if let Err(e) = std::fs::write(tmp.path().join("q.toml"), "no_such_key = 1\n") {
+        panic!("{e}");
+    }
+    let err = curbfuse_fails(
+        tmp.path(),
+        &[
+            "features", "--data", "ds", "--out", "f.csv", "--params", "p.toml",
+        ],
+        2,
+    );
+    assert!(err.contains("t_d"), "{err}");
+    let err = curbfuse_fails(
+        tmp.path(),
+        &[
+            "features", "--data", "ds", "--out", "f.csv", "--params", "q.toml",
+        ],
+        2,
+    );
+    assert!(err.contains("no_such_key"), "{err}");
+}

@@ -1,0 +1,227 @@
+//! `export` / `val` / `predict` / `bench --model` end to end: a tiny model trained on a tiny
+//! simulated dataset, exported to ONNX, evaluated under burn and under tract (same report),
+//! predicted frame by frame, and refused when the file is not a contract model.
+use std::path::{Path, PathBuf};
+
+#[cfg(feature = "train")]
+use crate::util::curbfuse_ok;
+use crate::util::{curbfuse_fails, tempdir};
+
+#[cfg(feature = "train")]
+const TINY: &str = r#"
+[model]
+conv_channels = [4, 4, 4, 4, 4]
+ann_widths = [8, 8]
+head_widths = [16]
+
+[train]
+epochs = 2
+batch_size = 8
+lr = 0.003
+threads = 2
+seed = 7
+"#;
+
+#[cfg(feature = "train")]
+fn json(path: &Path) -> serde_json::Value {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) => panic!("reading {}: {e}", path.display()),
+    };
+    match serde_json::from_str(&text) {
+        Ok(v) => v,
+        Err(e) => panic!("{}: not JSON: {e}", path.display()),
+    }
+}
+
+/// Simulate 40 frames, train the tiny model for `branches`, export it. Returns
+/// (dataset dir, weights path, onnx path).
+#[cfg(feature = "train")]
+fn trained_and_exported(dir: &Path, branches: &str) -> (PathBuf, PathBuf, PathBuf) {
+    let data = dir.join("data");
+    let d = data.display().to_string();
+    curbfuse_ok(
+        dir,
+        &["simulate", "--out", &d, "--frames", "40", "--seed", "5"],
+    );
+    let cfg = dir.join("tiny.toml");
+    if let Err(e) = std::fs::write(&cfg, TINY) {
+        panic!("{e}");
+    }
+    let c = cfg.display().to_string();
+    curbfuse_ok(
+        dir,
+        &[
+            "train",
+            "--config",
+            &c,
+            "--data",
+            &d,
+            "--name",
+            "t",
+            "--branches",
+            branches,
+            "--no-export",
+        ],
+    );
+    let weights = dir.join("runs/train/t/weights/best");
+    let onnx = dir.join("runs/train/t/best.onnx");
+    let out = curbfuse_ok(
+        dir,
+        &["export", "--weights", &weights.display().to_string()],
+    );
+    assert!(out.contains("best.onnx"), "{out}");
+    assert!(onnx.is_file(), "export wrote no best.onnx");
+    (data, weights, onnx)
+}
+
+#[cfg(feature = "train")]
+#[test]
+fn val_gives_the_same_report_under_burn_and_tract() {
+    let tmp = tempdir();
+    let (data, weights, onnx) = trained_and_exported(tmp.path(), "fusion");
+    let side = json(&tmp.path().join("runs/train/t/model.json"));
+    assert_eq!(side["branches"], "fusion");
+    assert_eq!(side["model_io_version"], 1);
+    assert_eq!(side["run_id"], "t");
+
+    let d = data.display().to_string();
+    let (jb, jt) = (tmp.path().join("burn.json"), tmp.path().join("tract.json"));
+    let w = weights.display().to_string();
+    let o = onnx.display().to_string();
+    let burn = curbfuse_ok(
+        tmp.path(),
+        &[
+            "val",
+            "--model",
+            &w,
+            "--data",
+            &d,
+            "--json",
+            &jb.display().to_string(),
+            "--policy",
+            "2-of-3",
+            "--split",
+            "all",
+        ],
+    );
+    let tract = curbfuse_ok(
+        tmp.path(),
+        &[
+            "val",
+            "--model",
+            &o,
+            "--data",
+            &d,
+            "--json",
+            &jt.display().to_string(),
+            "--policy",
+            "2-of-3",
+            "--split",
+            "all",
+            "--out",
+            &tmp.path().join("plots").display().to_string(),
+        ],
+    );
+    assert!(
+        burn.contains("(burn,") && tract.contains("(tract,"),
+        "{burn}\n{tract}"
+    );
+    let (b, t) = (json(&jb), json(&jt));
+    assert_eq!(b, t, "burn and tract reports differ");
+    assert!(t["n"].as_u64().is_some_and(|n| n > 0 && n <= 40), "{t}");
+    assert!(t["policy"]["approaches"].as_u64().is_some(), "{t}");
+    assert!(tmp.path().join("plots/confusion_matrix.png").is_file());
+    assert!(tmp.path().join("plots/val_errors.png").is_file());
+}
+
+#[cfg(feature = "train")]
+#[test]
+fn predict_reports_every_frame_and_single_frames() {
+    let tmp = tempdir();
+    let (data, _, onnx) = trained_and_exported(tmp.path(), "leddar");
+    let o = onnx.display().to_string();
+    let out = curbfuse_ok(
+        tmp.path(),
+        &[
+            "predict",
+            "--model",
+            &o,
+            "--data",
+            &data.display().to_string(),
+            "--json",
+        ],
+    );
+    let v: serde_json::Value = match serde_json::from_str(&out) {
+        Ok(v) => v,
+        Err(e) => panic!("predict --json is not JSON: {e}\n{out}"),
+    };
+    let frames = v["frames"].as_array().map(Vec::len).unwrap_or(0);
+    assert_eq!(frames, 40, "{out}");
+    let f = &v["frames"][0];
+    for k in [
+        "image",
+        "session",
+        "timestamp_ms",
+        "class",
+        "p_positive",
+        "logits",
+        "latency_ms",
+    ] {
+        assert!(f.get(k).is_some(), "frame lacks {k}: {f}");
+    }
+    let p = f["p_positive"].as_f64().unwrap_or(-1.0);
+    assert!((0.0..=1.0).contains(&p));
+
+    let one = curbfuse_ok(
+        tmp.path(),
+        &[
+            "predict",
+            "--model",
+            &o,
+            "--leddar",
+            "1.5,1.5,1.6,1.6,1.7,,1.8,1.9,2,2.1,2.2,2.4,2.6,-,3,3.5",
+        ],
+    );
+    assert!(one.contains("p_positive") && one.contains(" ms"), "{one}");
+    let err = curbfuse_fails(
+        tmp.path(),
+        &["predict", "--model", &o, "--leddar", "1,2,3"],
+        2,
+    );
+    assert!(err.contains("16"), "{err}");
+}
+
+#[test]
+fn predict_refuses_a_file_that_is_not_a_contract_model() {
+    let tmp = tempdir();
+    let bad = tmp.path().join("bad.onnx");
+    if let Err(e) = std::fs::write(&bad, b"not a protobuf at all") {
+        panic!("{e}");
+    }
+    let err = curbfuse_fails(
+        tmp.path(),
+        &[
+            "predict",
+            "--model",
+            &bad.display().to_string(),
+            "--leddar",
+            "1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1",
+        ],
+        2,
+    );
+    assert!(err.contains("bad.onnx"), "{err}");
+    let missing = tmp.path().join("missing.onnx");
+    let err = curbfuse_fails(
+        tmp.path(),
+        &[
+            "val",
+            "--model",
+            &missing.display().to_string(),
+            "--data",
+            ".",
+        ],
+        2,
+    );
+    assert!(err.contains("missing.onnx"), "{err}");
+}

@@ -1,0 +1,130 @@
+//! CLI tests: lidar_cli — `curbfuse lidar simulate | detect | eval` on tiny synthetic scans.
+use crate::util::{curbfuse, curbfuse_fails, curbfuse_ok, tempdir};
+
+const SMALL: [&str; 4] = ["--lasers", "24", "--azimuth-step-deg", "0.5"];
+
+#[test]
+fn simulate_detect_eval_round_trip() {
+    let d = tempdir();
+    let out = d.path().join("sim");
+    let o = out.to_string_lossy().into_owned();
+    let mut args = vec![
+        "lidar", "simulate", "--out", &o, "--frames", "2", "--seed", "3",
+    ];
+    args.extend(SMALL);
+    let s = curbfuse_ok(d.path(), &args);
+    assert!(s.contains("2 synthetic frames (1 urban, 1 highway)"), "{s}");
+    let bin = out.join("velodyne/000000.bin");
+    let size = std::fs::metadata(&bin).map(|m| m.len()).unwrap_or(0);
+    assert!(size > 0 && size % 16 == 0, "{size}");
+    // Same seed → same bytes.
+    let again = d.path().join("sim2");
+    let a2 = again.to_string_lossy().into_owned();
+    let mut args2 = vec![
+        "lidar", "simulate", "--out", &a2, "--frames", "1", "--seed", "3",
+    ];
+    args2.extend(SMALL);
+    curbfuse_ok(d.path(), &args2);
+    assert_eq!(
+        std::fs::read(&bin).ok(),
+        std::fs::read(again.join("velodyne/000000.bin")).ok()
+    );
+
+    let csv = d.path().join("c.csv");
+    let c = csv.to_string_lossy().into_owned();
+    let b = bin.to_string_lossy().into_owned();
+    curbfuse_ok(
+        d.path(),
+        &[
+            "lidar", "detect", "--in", &b, "--out", &c, "--plot", "bev.png",
+        ],
+    );
+    let text = std::fs::read_to_string(&csv).unwrap_or_default();
+    assert!(
+        text.starts_with("x,y,z,ring,height_above_road_m\n"),
+        "{text}"
+    );
+    assert!(text.lines().count() > 5, "too few curb points:\n{text}");
+    assert!(d.path().join("bev.png").is_file());
+
+    let dir_out = d.path().join("curbs");
+    let dout = dir_out.to_string_lossy().into_owned();
+    let s = curbfuse_ok(
+        d.path(),
+        &[
+            "lidar", "detect", "--in", &o, "--out", &dout, "--method", "ransac",
+        ],
+    );
+    assert!(s.contains("2 scans"), "{s}");
+    assert!(dir_out.join("000001.csv").is_file());
+
+    let s = curbfuse_ok(
+        d.path(),
+        &[
+            "lidar", "eval", "--data", &o, "--json", "e.json", "--plot", "e.png",
+        ],
+    );
+    assert!(s.contains("SYNTHETIC"), "{s}");
+    let j: serde_json::Value =
+        match std::fs::read(d.path().join("e.json")).map(|b| serde_json::from_slice(&b)) {
+            Ok(Ok(v)) => v,
+            other => panic!("bad eval json: {other:?}"),
+        };
+    assert_eq!(j["frames"], 2);
+    assert_eq!(j["synthetic"], true);
+    for m in ["igpr", "ransac"] {
+        let f = j[m]["f"].as_f64().unwrap_or(-1.0);
+        assert!((0.0..=1.0).contains(&f), "{m}: {f}");
+    }
+    assert!(j["by_scene"]["urban"]["igpr"]["precision"].is_number());
+    assert!(j["by_scene"]["highway"]["ransac"]["recall"].is_number());
+    assert!(j["points_per_s"].as_f64().unwrap_or(0.0) > 0.0);
+    assert!(d.path().join("e.png").is_file());
+}
+
+#[test]
+fn bad_scans_exit_2_with_the_reason() {
+    let d = tempdir();
+    std::fs::write(d.path().join("t.bin"), [0u8; 16 * 2 + 3]).ok();
+    let e = curbfuse_fails(d.path(), &["lidar", "detect", "--in", "t.bin"], 2);
+    assert!(
+        e.contains("t.bin") && e.contains("truncated record 2"),
+        "{e}"
+    );
+    std::fs::write(d.path().join("f.csv"), "x,y,z\n1,2,-1.7\n1,2\n").ok();
+    let e = curbfuse_fails(d.path(), &["lidar", "detect", "--in", "f.csv"], 2);
+    assert!(
+        e.contains("f.csv:3") && e.contains("wrong field count"),
+        "{e}"
+    );
+    let e = curbfuse_fails(d.path(), &["lidar", "eval", "--data", "missing"], 2);
+    assert!(e.contains("missing"), "{e}");
+    let out = curbfuse(
+        d.path(),
+        &["lidar", "simulate", "--out", "x", "--frames", "0"],
+    );
+    assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
+fn csv_with_nan_is_read_and_counted() {
+    let d = tempdir();
+    let mut s = String::from("x,y,z,intensity\n");
+    for i in 0..200 {
+        let a = i as f64 * 0.0314;
+        s.push_str(&format!("{},{},-1.73,1\n", 8.0 * a.cos(), 8.0 * a.sin()));
+    }
+    s.push_str("nan,1,2,0\n");
+    std::fs::write(d.path().join("n.csv"), s).ok();
+    let out = curbfuse(
+        d.path(),
+        &["lidar", "detect", "--in", "n.csv", "--out", "o.csv"],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let so = String::from_utf8_lossy(&out.stdout);
+    assert!(so.contains("200 points (1 NaN skipped"), "{so}");
+}

@@ -1,0 +1,10 @@
+//! End-to-end tests of the `curbfuse` binary, one module per area; each test gets its own temp
+//! dir (see `util`).
+mod util;
+
+mod data_cli;
+mod igpr_cli;
+mod infer_cli;
+mod lidar_cli;
+mod sim_cli;
+mod train_cli;

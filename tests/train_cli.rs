@@ -1,0 +1,286 @@
+//! `curbfuse train` / `compare` end to end on a tiny simulated dataset and a tiny network.
+#![cfg(feature = "train")]
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use crate::util::{curbfuse, curbfuse_fails, curbfuse_ok, tempdir};
+
+/// A few-second config: tiny widths, 2 threads.
+const TINY: &str = r#"
+[model]
+conv_channels = [4, 4, 4, 4, 4]
+ann_widths = [8, 8]
+head_widths = [16]
+
+[train]
+epochs = 3
+batch_size = 8
+lr = 0.003
+threads = 2
+seed = 7
+"#;
+
+fn write(path: &Path, text: &str) {
+    if let Err(e) = std::fs::write(path, text) {
+        panic!("writing {}: {e}", path.display());
+    }
+}
+
+fn read(path: &Path) -> String {
+    match std::fs::read_to_string(path) {
+        Ok(s) => s,
+        Err(e) => panic!("reading {}: {e}", path.display()),
+    }
+}
+
+/// A simulated dataset of `frames` frames in `dir/data`, and the tiny config in `dir/tiny.toml`.
+fn setup(dir: &Path, frames: u32) -> (PathBuf, PathBuf) {
+    let data = dir.join("data");
+    curbfuse_ok(
+        dir,
+        &[
+            "simulate",
+            "--out",
+            &data.display().to_string(),
+            "--frames",
+            &frames.to_string(),
+            "--seed",
+            "3",
+        ],
+    );
+    let cfg = dir.join("tiny.toml");
+    write(&cfg, TINY);
+    (data, cfg)
+}
+
+fn train_args<'a>(data: &'a str, cfg: &'a str, name: &'a str) -> Vec<&'a str> {
+    vec![
+        "train",
+        "--config",
+        cfg,
+        "--data",
+        data,
+        "--name",
+        name,
+        "--no-export",
+    ]
+}
+
+/// results.csv without the wall-time column (the only column allowed to differ between runs).
+fn results_without_time(run: &Path) -> Vec<String> {
+    read(&run.join("results.csv"))
+        .lines()
+        .map(|l| {
+            let mut c: Vec<&str> = l.split(',').collect();
+            if c.len() > 1 {
+                c.remove(1);
+            }
+            c.join(",")
+        })
+        .collect()
+}
+
+fn sections(path: &Path) -> (Vec<u8>, Vec<u8>) {
+    let ck = match curb_model::checkpoint::Checkpoint::read(path) {
+        Ok(c) => c,
+        Err(e) => panic!("{e}"),
+    };
+    (
+        ck.section("model").map(<[u8]>::to_vec).unwrap_or_default(),
+        ck.section("optimizer")
+            .map(<[u8]>::to_vec)
+            .unwrap_or_default(),
+    )
+}
+
+#[test]
+fn tiny_model_trains_and_loss_falls() {
+    let tmp = tempdir();
+    let (data, cfg) = setup(tmp.path(), 48);
+    let (d, c) = (data.display().to_string(), cfg.display().to_string());
+    let out = curbfuse_ok(tmp.path(), &train_args(&d, &c, "t"));
+    assert!(out.contains("best epoch"), "{out}");
+    let run = tmp.path().join("runs/train/t");
+    for f in [
+        "config.toml",
+        "results.csv",
+        "results.png",
+        "confusion_matrix.png",
+        "val_errors.png",
+        "metrics.json",
+        "weights/last.ckpt",
+        "weights/best.ckpt",
+    ] {
+        assert!(run.join(f).is_file(), "missing {f}");
+    }
+    let csv = read(&run.join("results.csv"));
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), 4, "{csv}");
+    assert!(lines[0].starts_with("epoch,time_s,stage,train_loss"));
+    let loss = |l: &str| l.split(',').nth(3).and_then(|v| v.parse::<f64>().ok());
+    let (first, last) = (loss(lines[1]), loss(lines[3]));
+    assert!(
+        matches!((first, last), (Some(a), Some(b)) if b < a),
+        "train loss did not fall: {csv}"
+    );
+    let m: serde_json::Value =
+        serde_json::from_str(&read(&run.join("metrics.json"))).unwrap_or(serde_json::Value::Null);
+    for k in ["epoch", "n", "accuracy", "classes", "confusion"] {
+        assert!(m.get(k).is_some(), "metrics.json lacks {k}: {m}");
+    }
+    // The resolved config is loadable as a config again.
+    let again = curbfuse_ok(
+        tmp.path(),
+        &[
+            "train",
+            "--config",
+            &run.join("config.toml").display().to_string(),
+            "--epochs",
+            "1",
+            "--name",
+            "t",
+            "--no-export",
+        ],
+    );
+    assert!(
+        again.contains("runs/train/t2"),
+        "a second run goes to t2: {again}"
+    );
+}
+
+#[test]
+fn resume_after_a_kill_reproduces_the_uninterrupted_run() {
+    let tmp = tempdir();
+    let (data, cfg) = setup(tmp.path(), 48);
+    let (d, c) = (data.display().to_string(), cfg.display().to_string());
+    let four = tmp.path().join("four.toml");
+    write(&four, &TINY.replace("epochs = 3", "epochs = 4"));
+    let f = four.display().to_string();
+    curbfuse_ok(tmp.path(), &train_args(&d, &f, "full"));
+    // Same seed, same machine: identical results (but the time column) and weights.
+    curbfuse_ok(tmp.path(), &train_args(&d, &f, "again"));
+    let runs = tmp.path().join("runs/train");
+    assert_eq!(
+        results_without_time(&runs.join("full")),
+        results_without_time(&runs.join("again"))
+    );
+    assert_eq!(
+        sections(&runs.join("full/weights/last.ckpt")),
+        sections(&runs.join("again/weights/last.ckpt"))
+    );
+
+    // Kill a run once its first epoch is reported, then resume it.
+    let mut child = match Command::new(env!("CARGO_BIN_EXE_curbfuse"))
+        .args(train_args(&d, &f, "cut"))
+        .current_dir(tmp.path())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+    {
+        Ok(c) => c,
+        Err(e) => panic!("spawn: {e}"),
+    };
+    if let Some(err) = child.stderr.take() {
+        for line in BufReader::new(err).lines().map_while(Result::ok) {
+            if line.starts_with("epoch   1") {
+                break;
+            }
+        }
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    let cut = runs.join("cut");
+    assert!(cut.join("weights/last.ckpt").is_file());
+    let rows_before = read(&cut.join("results.csv")).lines().count();
+    assert!(rows_before < 5, "the kill came too late to test anything");
+    curbfuse_ok(
+        tmp.path(),
+        &["train", "--resume", "--name", "cut", "--no-export"],
+    );
+    assert_eq!(
+        results_without_time(&runs.join("full")),
+        results_without_time(&cut)
+    );
+    assert_eq!(
+        sections(&runs.join("full/weights/last.ckpt")),
+        sections(&cut.join("weights/last.ckpt")),
+        "resumed weights differ from the uninterrupted run's"
+    );
+    assert_eq!(
+        sections(&runs.join("full/weights/best.ckpt")).0,
+        sections(&cut.join("weights/best.ckpt")).0
+    );
+
+    // Resuming with a different config names what differs.
+    let other = tmp.path().join("other.toml");
+    write(&other, &TINY.replace("lr = 0.003", "lr = 0.01"));
+    let err = curbfuse_fails(
+        tmp.path(),
+        &[
+            "train",
+            "--resume",
+            "--name",
+            "cut",
+            "--config",
+            &other.display().to_string(),
+            "--no-export",
+        ],
+        2,
+    );
+    assert!(err.contains("train.lr"), "{err}");
+    // A corrupt checkpoint is refused, not half-loaded.
+    write(&cut.join("weights/last.ckpt"), "not a checkpoint");
+    let err = curbfuse_fails(
+        tmp.path(),
+        &["train", "--resume", "--name", "cut", "--no-export"],
+        2,
+    );
+    assert!(err.contains("last.ckpt"), "{err}");
+}
+
+#[test]
+fn config_errors_exit_2_naming_the_key() {
+    let tmp = tempdir();
+    for (text, key) in [
+        ("[train]\nlrr = 0.1\n", "train.lrr"),
+        ("[train]\nlr = \"fast\"\n", "train.lr"),
+        ("[train]\nlr = 7.0\n", "train.lr"),
+        ("[train]\nbatch_size = 0\n", "train.batch_size"),
+        ("[model]\nconv_channels = []\n", "model.conv_channels"),
+        ("[model]\nbranches = \"radar\"\n", "model.branches"),
+        ("[data]\nval_fraction = 1.5\n", "data.val_fraction"),
+        ("[nope]\nx = 1\n", "nope"),
+    ] {
+        let p = tmp.path().join("bad.toml");
+        write(&p, text);
+        let err = curbfuse_fails(
+            tmp.path(),
+            &["train", "--config", &p.display().to_string()],
+            2,
+        );
+        assert!(err.contains(key), "{text:?}: expected `{key}` in: {err}");
+    }
+    let err = curbfuse_fails(tmp.path(), &["train", "--branches", "radar"], 2);
+    assert!(err.contains("radar"), "{err}");
+    let err = curbfuse_fails(tmp.path(), &["train", "--resume", "--name", "none"], 2);
+    assert!(err.contains("last.ckpt"), "{err}");
+}
+
+#[test]
+fn a_non_finite_loss_stops_with_a_clear_message() {
+    let tmp = tempdir();
+    let (data, _) = setup(tmp.path(), 24);
+    let cfg = tmp.path().join("nan.toml");
+    write(
+        &cfg,
+        &format!("{TINY}\n[preprocess.image]\nmean = 0.0\nstd = 1e-38\n"),
+    );
+    let out = curbfuse(
+        tmp.path(),
+        &train_args(&data.display().to_string(), &cfg.display().to_string(), "n"),
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("loss became"), "{err}");
+}
