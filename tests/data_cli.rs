@@ -110,6 +110,11 @@ fn check_accepts_the_spec_examples() {
 }
 
 type Mutate = fn(&Path);
+type Case = (&'static str, Mutate, &'static [&'static str]);
+
+fn case(name: &'static str, f: Mutate, want: &'static [&'static str]) -> Case {
+    (name, f, want)
+}
 
 fn replace(root: &Path, rel: &str, from: &str, to: &str) {
     let p = root.join(rel);
@@ -123,60 +128,60 @@ fn replace(root: &Path, rel: &str, from: &str, to: &str) {
 
 #[test]
 fn check_rejects_bad_inputs_naming_file_and_line() {
-    let cases: Vec<(&str, Mutate, &[&str])> = vec![
-        (
+    let cases: Vec<Case> = vec![
+        case(
             "missing dataset.toml",
             |r| {
                 let _ = std::fs::remove_file(r.join("dataset.toml"));
             },
             &["dataset.toml"],
         ),
-        (
+        case(
             "wrong spec_version",
             |r| replace(r, "dataset.toml", "spec_version = 1", "spec_version = 2"),
             &["dataset.toml:1", "spec_version"],
         ),
-        (
+        case(
             "unknown key in dataset.toml",
             |r| replace(r, "dataset.toml", "name = ", "colour = 1\nname = "),
             &["dataset.toml:2", "colour"],
         ),
-        (
+        case(
             "15 depression angles",
             |r| replace(r, "dataset.toml", "30, 32, ", "30, "),
             &["dataset.toml:6", "channel_depression_deg", "16"],
         ),
-        (
+        case(
             "mount height 0",
             |r| replace(r, "dataset.toml", "= 0.9", "= 0.0"),
             &["dataset.toml:5", "mount_height_m"],
         ),
-        (
+        case(
             "missing camera column",
             |r| replace(r, "camera.csv", "path,label,", "path,"),
             &["camera.csv:1", "`label`", "missing"],
         ),
-        (
+        case(
             "duplicated camera column",
             |r| replace(r, "camera.csv", ",weather\n", ",session\n"),
             &["camera.csv:1", "`session`", "more than once"],
         ),
-        (
+        case(
             "extra cell in a camera row",
             |r| replace(r, "camera.csv", "a,100,dry", "a,100,dry,oops"),
             &["camera.csv:3", "extra column"],
         ),
-        (
+        case(
             "missing Leddar column",
             |r| replace(r, "leddar.csv", ",d16\n", "\n"),
             &["leddar.csv:1", "`d16`"],
         ),
-        (
+        case(
             "non-numeric distance",
             |r| replace(r, "leddar.csv", "a,98,1.8,1.7,1.6", "a,98,1.8,1.7,abc"),
             &["leddar.csv:3", "`d03`", "not a number"],
         ),
-        (
+        case(
             "negative distance",
             |r| {
                 replace(
@@ -188,47 +193,47 @@ fn check_rejects_bad_inputs_naming_file_and_line() {
             },
             &["leddar.csv:2", "`d05`", "negative"],
         ),
-        (
+        case(
             "infinite distance",
             |r| replace(r, "leddar.csv", "b,104,1.8", "b,104,inf"),
             &["leddar.csv:5", "`d01`", "finite"],
         ),
-        (
+        case(
             "NaN text distance",
             |r| replace(r, "leddar.csv", "b,104,1.8,1.7", "b,104,1.8,NaN"),
             &["leddar.csv:5", "`d02`", "finite"],
         ),
-        (
+        case(
             "unknown label",
             |r| replace(r, "camera.csv", "img/b0.png,negative", "img/b0.png,curb"),
             &["camera.csv:4", "`label`", "curb"],
         ),
-        (
+        case(
             "duplicate session+timestamp",
             |r| replace(r, "leddar.csv", "positive,a,98", "positive,a,3"),
             &["leddar.csv:3", "`timestamp_ms`", "duplicate", "line 2"],
         ),
-        (
+        case(
             "image does not exist",
             |r| replace(r, "camera.csv", "img/a1.png", "img/nope.png"),
             &["camera.csv:3", "`path`", "does not exist"],
         ),
-        (
+        case(
             "image path escapes the root",
             |r| replace(r, "camera.csv", "img/a1.png", "../img/a1.png"),
             &["camera.csv:3", "`path`", "escapes"],
         ),
-        (
+        case(
             "absolute image path",
             |r| replace(r, "camera.csv", "img/a1.png", "/etc/passwd"),
             &["camera.csv:3", "`path`", "absolute"],
         ),
-        (
+        case(
             "corrupt image",
             |r| write(r, "img/b0.png", b"this is not a png"),
             &["b0.png", "bad image", "line 4"],
         ),
-        (
+        case(
             "truncated image",
             |r| {
                 let p = r.join("img/b1.png");
@@ -237,7 +242,7 @@ fn check_rejects_bad_inputs_naming_file_and_line() {
             },
             &["b1.png", "bad image"],
         ),
-        (
+        case(
             "0x0 image",
             |r| {
                 // A PNG whose IHDR says 0×0.
@@ -247,7 +252,7 @@ fn check_rejects_bad_inputs_naming_file_and_line() {
             },
             &["a0.png", "bad image"],
         ),
-        (
+        case(
             "no frames",
             |r| {
                 write(r, "camera.csv", b"path,label\n");
@@ -255,7 +260,7 @@ fn check_rejects_bad_inputs_naming_file_and_line() {
             },
             &["camera.csv", "no frames"],
         ),
-        (
+        case(
             "one class only",
             |r| {
                 write(
@@ -267,7 +272,7 @@ fn check_rejects_bad_inputs_naming_file_and_line() {
             },
             &["camera.csv", "one class"],
         ),
-        (
+        case(
             "LJR bad line",
             |r| {
                 let _ = std::fs::remove_file(r.join("leddar.csv"));

@@ -16,7 +16,7 @@ fn simulate_detect_eval_round_trip() {
     assert!(s.contains("2 synthetic frames (1 urban, 1 highway)"), "{s}");
     let bin = out.join("velodyne/000000.bin");
     let size = std::fs::metadata(&bin).map(|m| m.len()).unwrap_or(0);
-    assert!(size > 0 && size % 16 == 0, "{size}");
+    assert!(size > 0 && size.is_multiple_of(16), "{size}");
     // Same seed → same bytes.
     let again = d.path().join("sim2");
     let a2 = again.to_string_lossy().into_owned();

@@ -5,6 +5,8 @@ pub mod bench_igpr;
 pub mod bench_lidar;
 pub mod bench_onnx;
 pub mod bench_sim;
+#[cfg(feature = "train")]
+pub mod bench_train;
 pub mod check;
 pub mod compare;
 #[cfg(feature = "train")]

@@ -61,12 +61,12 @@ fn default_max_range() -> f64 {
 }
 
 impl Default for LeddarGeometry {
-    /// The walker's reference mounting: 0.9 m high, channels fanned 30°–60° below horizontal
-    /// (centre ≈ 45°), 2° apart.
+    /// The walker's reference mounting: 0.9 m high, channels fanned 14°–44° below horizontal,
+    /// 2° apart, so that on flat pavement the beams land 0.93–3.6 m ahead (the 1–3 m zone).
     fn default() -> Self {
         LeddarGeometry {
             mount_height_m: 0.9,
-            channel_depression_deg: (0..N_CHANNELS).map(|i| 30.0 + 2.0 * i as f64).collect(),
+            channel_depression_deg: (0..N_CHANNELS).map(|i| 14.0 + 2.0 * i as f64).collect(),
             max_range_m: default_max_range(),
         }
     }

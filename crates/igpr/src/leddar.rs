@@ -11,12 +11,12 @@
 //! use curb_igpr::{FeatureExtractor, LeddarParams};
 //! let g = LeddarGeometry::default();
 //! let ex = FeatureExtractor::new(&g, LeddarParams::default())?;
-//! // Flat pavement up to 1.0 m, then a 12 cm drop: d = (h + drop)/sin a beyond the edge.
+//! // Flat pavement up to 1.8 m, then a 12 cm drop: d = (h + drop)/sin a beyond the edge.
 //! let mut d = [None; 16];
 //! for (c, a) in g.channel_depression_deg.iter().enumerate() {
 //!     let s = a.to_radians().sin();
 //!     let x_flat = g.mount_height_m / a.to_radians().tan();
-//!     let drop = if x_flat > 1.0 { 0.12 } else { 0.0 };
+//!     let drop = if x_flat > 1.8 { 0.12 } else { 0.0 };
 //!     d[c] = Some(((g.mount_height_m + drop) / s) as f32);
 //! }
 //! let f = ex.features(&d)?;
@@ -30,7 +30,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::gp::Theta;
 use crate::igpr::{IgprFit, IgprParams, IgprValidParams, InitialSet, PriorMean};
-use crate::robust::median;
+use crate::robust::{huber_line, median};
 
 /// Leddar feature parameters (heights and lengths in metres).
 ///
@@ -119,7 +119,7 @@ pub struct LeddarFeatures {
     pub n_above: Option<u32>,
     /// RMS of the inliers' residuals from the profile, metres.
     pub residual_rms_m: Option<f64>,
-    /// Slope dz/dx of the pavement (prior-mean line of the profile), metres per metre.
+    /// Slope dz/dx of the pavement (Huber line through the inliers), metres per metre.
     pub slope: Option<f64>,
     /// Channels without an echo (empty, or beyond the maximum range).
     pub n_no_echo: u32,
@@ -310,7 +310,9 @@ impl FeatureExtractor {
             .t_m(params.t_m)
             .t_d(params.t_d)
             .max_iterations(params.max_iterations)
-            .prior_mean(PriorMean::Line)
+            // Zero mean: the mount geometry puts the pavement at z = 0, and a free line would
+            // tilt to swallow a step seen by few pavement returns.
+            .prior_mean(PriorMean::Zero)
             .profile_points(0)
             .check()?;
         Ok(FeatureExtractor {
@@ -456,7 +458,11 @@ impl FeatureExtractor {
             }
         }
         let residual_rms_m = (n_in > 0).then(|| (ss / f64::from(n_in)).sqrt());
-        let slope = fit.mean_line().map(|l| l.slope);
+        let (xi, zi): (Vec<f64>, Vec<f64>) = (0..n)
+            .filter(|&i| fit.inliers[i])
+            .map(|i| (x[i], z[i]))
+            .unzip();
+        let slope = (xi.len() >= 2).then(|| huber_line(&xi, &zi, 1.345, 1e-3).slope);
         // Step: outlying returns beyond the last pavement return whose height differs from the
         // profile by at least step_min_m, all on the majority side.
         let p = &self.params;
@@ -499,7 +505,8 @@ impl FeatureExtractor {
                 // edge; the edge lies between the last pavement return and that crossing.
                 let zp = prof[first];
                 let t = (self.height - zp) / (self.height - z[first]);
-                let cross = (t * x[first]).clamp(x_in_max, x[first]);
+                let (lo, hi) = (x_in_max.min(x[first]), x_in_max.max(x[first]));
+                let cross = (t * x[first]).clamp(lo, hi);
                 0.5 * (x_in_max + cross)
             } else {
                 // A rising face is hit where it stands.

@@ -18,6 +18,9 @@
 //! Ok::<(), curb_igpr::Error>(())
 //! ```
 
+// Numeric kernels index several arrays with one loop variable; iterator chains read worse.
+#![allow(clippy::needless_range_loop)]
+
 pub mod baseline;
 pub mod error;
 pub mod gp;

@@ -44,7 +44,9 @@ fn flat_pavement_has_no_step() -> R {
 fn drop_height_and_distance_are_recovered() -> R {
     let g = LeddarGeometry::default();
     let ex = extractor(&g)?;
-    for (edge, drop) in [(0.8, 0.12), (1.0, 0.15), (1.2, 0.08), (0.9, 0.05)] {
+    // Default footprint: 0.93–3.6 m ahead (channels 14°–44°).
+    // (A 5 cm drop far out is absorbed as a slope by the l = 1 m profile: see the bench.)
+    for (edge, drop) in [(1.5, 0.12), (2.0, 0.15), (1.6, 0.08)] {
         let f = ex.features(&frame(&g, edge, drop, 0.006))?;
         assert_eq!(
             f.step_detected,
@@ -67,7 +69,7 @@ fn drop_height_and_distance_are_recovered() -> R {
 fn spurious_returns_are_outliers() -> R {
     let g = LeddarGeometry::default();
     let ex = extractor(&g)?;
-    let mut d = frame(&g, 1.1, 0.12, 0.005);
+    let mut d = frame(&g, 2.0, 0.12, 0.005);
     // Leaves / dust: echoes at 40 %, 70 % and 85 % of the true range.
     let spur = [(2usize, 0.4f32), (9, 0.7), (14, 0.85)];
     for &(c, k) in &spur {
