@@ -5,7 +5,6 @@ use std::time::Instant;
 use burn::module::Module;
 use burn::nn::loss::CrossEntropyLossConfig;
 use burn::optim::GradientsParams;
-use burn::prelude::*;
 
 use crate::config::TrainConfig;
 use crate::data::Batch;

@@ -11,7 +11,7 @@ use burn::prelude::*;
 use burn::tensor::activation::relu;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
+use crate::error::Error;
 
 /// Side of the model's square input image, pixels (the curb-data preprocessing output).
 pub const IMAGE_SIZE: usize = curb_data::IMAGE_SIZE;
@@ -111,7 +111,7 @@ fn conv_out(n: usize) -> usize {
 impl FusionNetConfig {
     /// Check the widths (every width ≥ 1, 1–8 conv layers, ≥ 1 ANN layer); the message names the
     /// field.
-    pub fn check(&self) -> Result<()> {
+    pub fn check(&self) -> crate::error::Result<()> {
         let bad = |field: &str, msg: String| Error::Config {
             key: format!("model.{field}"),
             message: msg,
@@ -337,7 +337,7 @@ impl FusionNet {
     }
 
     /// Check that the inputs present cover the branches (an error names the missing stream).
-    pub fn check_inputs(&self, has_image: bool, has_leddar: bool) -> Result<()> {
+    pub fn check_inputs(&self, has_image: bool, has_leddar: bool) -> crate::error::Result<()> {
         if self.camera.is_some() && !has_image {
             return Err(Error::Data(
                 "the model has a camera branch but the data has no camera frames".into(),

@@ -197,7 +197,7 @@ pub fn optimizer(cfg: &TrainConfig) -> ModuleOptimizer {
         .with_weight_decay(cfg.train.weight_decay as f32)
         .with_epsilon(1e-8);
     if cfg.train.grad_clip > 0.0 {
-        c = c.with_grad_clipping(Some(burn::optim::GradientClippingConfig::Norm(
+        c = c.with_grad_clipping(Some(burn::grad_clipping::GradientClippingConfig::Norm(
             cfg.train.grad_clip as f32,
         )));
     }
@@ -225,7 +225,7 @@ pub fn batch_tensors(
 
 fn to_vec_f32(t: Tensor<2>) -> Result<Vec<f32>> {
     t.into_data()
-        .into_vec::<f32>()
+        .try_into_vec::<f32>()
         .map_err(|e| Error::Internal(format!("reading a tensor: {e:?}")))
 }
 
@@ -245,7 +245,7 @@ pub fn train_step(
     let loss_v: f32 = loss
         .clone()
         .into_data()
-        .into_vec::<f32>()
+        .try_into_vec::<f32>()
         .ok()
         .and_then(|v| v.first().copied())
         .unwrap_or(f32::NAN);

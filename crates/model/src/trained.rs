@@ -125,7 +125,7 @@ impl Trained {
             let logits = self.model.forward(img, ld);
             let v: Vec<f32> = logits
                 .into_data()
-                .into_vec()
+                .try_into_vec()
                 .map_err(|e| Error::Internal(format!("logits: {e:?}")))?;
             out.extend(v.chunks_exact(2).map(|c| [c[0], c[1]]));
             start += m;
