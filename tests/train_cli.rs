@@ -81,17 +81,30 @@ fn results_without_time(run: &Path) -> Vec<String> {
         .collect()
 }
 
-fn sections(path: &Path) -> (Vec<u8>, Vec<u8>) {
-    let ck = match curb_model::checkpoint::Checkpoint::read(path) {
-        Ok(c) => c,
-        Err(e) => panic!("{e}"),
+/// The weights of a checkpoint, compared through what they compute: the bit patterns of the
+/// logits of a fixed pseudo-random batch, plus the epoch recorded. (Raw checkpoint bytes carry
+/// burn's per-process random parameter ids, so they differ between identical runs.)
+fn sections(path: &Path) -> (Vec<u32>, u64) {
+    let trained = match curb_model::Trained::load(path) {
+        Ok(t) => t,
+        Err(e) => panic!("{}: {e}", path.display()),
     };
-    (
-        ck.section("model").map(<[u8]>::to_vec).unwrap_or_default(),
-        ck.section("optimizer")
-            .map(<[u8]>::to_vec)
-            .unwrap_or_default(),
-    )
+    let n = 3;
+    let mut state = 0x2545_f491_u32;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 17;
+        state ^= state << 5;
+        (state as f32 / u32::MAX as f32) * 2.0 - 1.0
+    };
+    let images: Vec<f32> = (0..n * 225 * 225).map(|_| next()).collect();
+    let leddar: Vec<f32> = (0..n * 16).map(|_| next()).collect();
+    let logits = match trained.try_logits(&images, &leddar, n) {
+        Ok(l) => l,
+        Err(e) => panic!("{}: {e}", path.display()),
+    };
+    let bits = logits.iter().flatten().map(|v| v.to_bits()).collect();
+    (bits, trained.header.progress.epoch as u64)
 }
 
 #[test]
@@ -152,8 +165,8 @@ fn tiny_model_trains_and_loss_falls() {
 #[test]
 fn resume_after_a_kill_reproduces_the_uninterrupted_run() {
     let tmp = tempdir();
-    let (data, cfg) = setup(tmp.path(), 48);
-    let (d, c) = (data.display().to_string(), cfg.display().to_string());
+    let (data, _) = setup(tmp.path(), 48);
+    let d = data.display().to_string();
     let four = tmp.path().join("four.toml");
     write(&four, &TINY.replace("epochs = 3", "epochs = 4"));
     let f = four.display().to_string();
@@ -274,7 +287,7 @@ fn a_non_finite_loss_stops_with_a_clear_message() {
     let cfg = tmp.path().join("nan.toml");
     write(
         &cfg,
-        &format!("{TINY}\n[preprocess.image]\nmean = 0.0\nstd = 1e-38\n"),
+        &format!("{TINY}\n[preprocess.image]\nmean = 0.0\nstd = 1e-45\n"),
     );
     let out = curbfuse(
         tmp.path(),

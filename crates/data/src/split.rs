@@ -142,6 +142,19 @@ pub fn split_items(
         (false, false, false) => SplitMethod::Column,
     };
 
+    // One session cannot be split by session: fall back to a per-frame split and say so.
+    if any_session && groups.len() == 1 && frac > 0.0 && frac < 1.0 && items.len() - n_fixed >= 2 {
+        let by_frame: Vec<(Label, Option<&str>, Option<Split>)> =
+            items.iter().map(|i| (i.0, None, i.2)).collect();
+        let mut r = split_items(&by_frame, val_fraction, seed);
+        r.warnings.insert(
+            0,
+            "only one session without a split value: split by frame (frames of that walk are \
+             in both splits)"
+                .to_string(),
+        );
+        return r;
+    }
     let mut groups: Vec<(Vec<usize>, [usize; 2])> = groups.into_values().collect();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     groups.shuffle(&mut rng);

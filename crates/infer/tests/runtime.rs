@@ -214,7 +214,7 @@ fn frame(seed: u32) -> GrayFrame {
 fn leddar(seed: u32) -> curb_data::LeddarDistances {
     let mut d = [None; 16];
     for (i, v) in d.iter_mut().enumerate() {
-        if (i as u32 + seed) % 5 != 0 {
+        if !(i as u32 + seed).is_multiple_of(5) {
             *v = Some(0.5 + 0.37 * ((i as u32 * 7 + seed) % 13) as f32);
         }
     }

@@ -55,7 +55,7 @@ fn burn_logits(net: &FusionNet, b: &Batch, br: curb_infer::Branches) -> Vec<[f32
             &device,
         )
     });
-    let v: Vec<f32> = match net.forward(img, led).into_data().into_vec() {
+    let v: Vec<f32> = match net.forward(img, led).into_data().try_into_vec::<f32>() {
         Ok(v) => v,
         Err(e) => panic!("burn logits: {e:?}"),
     };
@@ -80,13 +80,8 @@ fn check(branches: Branches, batchnorm: bool, seed: u64) -> R<f32> {
         .valid();
     let io = io_branches(branches);
     let meta = curb_infer::ModelMeta::new("test", Preprocess::default(), io, "parity");
-    let ex = export_onnx(&net, &meta, &device)?;
-    let dir = tempfile::tempdir()?;
-    let path = dir.path().join("m.onnx");
-    std::fs::write(&path, &ex.bytes)?;
-    let mut model = OnnxModel::load(&path, InferOptions::default())?;
-    assert_eq!(model.fixed_batch(), None, "batch axis must be symbolic");
-
+    // Exporting traces the module on burn's capture device, which leaves BatchNorm's running
+    // statistics there: compute every burn reference before exporting.
     let pre = Preprocess::default();
     let mut rng = Rng(seed * 7919 + 13);
     let mut worst = 0.0f32;
@@ -108,10 +103,17 @@ fn check(branches: Branches, batchnorm: bool, seed: u64) -> R<f32> {
         }
         real.push(io, &pre, Some(&structured(s as u64 + seed)), Some(&d))?;
     }
-    for batch in [&random, &real] {
-        let want = burn_logits(&net, batch, io);
+    let wants = [burn_logits(&net, &random, io), burn_logits(&net, &real, io)];
+    let ex = export_onnx(&net, &meta, &device)?;
+    let dir = tempfile::tempdir()?;
+    let path = dir.path().join("m.onnx");
+    std::fs::write(&path, &ex.bytes)?;
+    let mut model = OnnxModel::load(&path, InferOptions::default())?;
+    assert_eq!(model.fixed_batch(), None, "batch axis must be symbolic");
+
+    for (batch, want) in [&random, &real].into_iter().zip(&wants) {
         let got = model.run(batch)?;
-        worst = worst.max(max_diff(&got, &want));
+        worst = worst.max(max_diff(&got, want));
         for i in 0..batch.len() {
             let mut one = Batch::new();
             let (im, le) = (

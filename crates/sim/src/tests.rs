@@ -60,6 +60,11 @@ fn curb_scene(d: f32, drop: f32) -> Scene {
     }
 }
 
+/// A steep 30°–60° fan (2° apart), the geometry the edge-geometry tests below are worked out for.
+fn steep_fan(cfg: &mut SimConfig) {
+    cfg.leddar.channel_depression_deg = (0..N_CHANNELS).map(|i| 30.0 + 2.0 * i as f64).collect();
+}
+
 /// A Leddar model with no noise, dropouts or spurious returns.
 fn clean_cfg() -> SimConfig {
     let mut cfg = SimConfig::default();
@@ -113,7 +118,8 @@ fn flat_pavement_ranges_are_h_over_sin() {
 
 #[test]
 fn curb_drop_lengthens_far_channels_by_drop_over_sin() {
-    let cfg = clean_cfg();
+    let mut cfg = clean_cfg();
+    steep_fan(&mut cfg);
     let h = cfg.leddar.mount_height_m as f32;
     let (d, drop) = (1.0f32, 0.15f32);
     let (flat, _) = simulate_leddar(&cfg.leddar, &flat_scene(), &mut frame_rng(1, 0));
@@ -217,6 +223,7 @@ fn dropouts_are_none_and_spurious_are_flagged() {
 #[test]
 fn dark_wet_asphalt_far_away_loses_echoes_by_amplitude() {
     let mut cfg = clean_cfg();
+    steep_fan(&mut cfg);
     cfg.leddar.amplitude_threshold = 30.0;
     let mut s = curb_scene(0.6, 0.2);
     s.cond.wet = true;
