@@ -297,3 +297,44 @@ fn a_non_finite_loss_stops_with_a_clear_message() {
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("loss became"), "{err}");
 }
+
+#[test]
+fn compare_writes_one_row_per_model_and_the_igpr_baseline() {
+    let tmp = tempdir();
+    let (data, cfg) = setup(tmp.path(), 48);
+    let out = curbfuse_ok(
+        tmp.path(),
+        &[
+            "compare",
+            "--data",
+            &data.display().to_string(),
+            "--config",
+            &cfg.display().to_string(),
+            "--epochs",
+            "1",
+            "--name",
+            "c",
+        ],
+    );
+    let dir = tmp.path().join("runs/compare/c");
+    let csv = read(&dir.join("compare.csv"));
+    let models: Vec<&str> = csv
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').next())
+        .collect();
+    assert_eq!(
+        models,
+        ["camera", "leddar", "fusion", "igpr-baseline"],
+        "{csv}"
+    );
+    for line in csv.lines().skip(1) {
+        let acc: f64 = match line.split(',').nth(2).map(str::parse) {
+            Some(Ok(a)) => a,
+            _ => panic!("no accuracy in {line}"),
+        };
+        assert!((0.0..=1.0).contains(&acc), "{line}");
+    }
+    assert!(read(&dir.join("compare.md")).contains("| igpr-baseline |"));
+    assert!(out.contains("igpr-baseline"), "{out}");
+}

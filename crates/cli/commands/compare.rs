@@ -29,15 +29,54 @@ pub struct Args {
     pub exist_ok: bool,
 }
 
-/// Rows added to the table after the three trained models: the iGPR baseline plugs in here
-/// (evaluated on the same val samples). Returns (row name, report) pairs.
+/// Rows added to the table after the three trained models: the iGPR feature baseline
+/// (logistic regression on the Leddar curb features, fitted on the train samples' Leddar frames
+/// and evaluated on the same val samples as the networks). No row when the data has no Leddar.
 #[cfg(feature = "train")]
 pub fn extra_rows(
     data: &curb_model::data::Prepared,
-    cfg: &curb_model::TrainConfig,
+    _cfg: &curb_model::TrainConfig,
 ) -> anyhow::Result<Vec<(String, curb_report::Report)>> {
-    let _ = (data, cfg);
-    Ok(Vec::new())
+    if data.ds.leddar.is_none() {
+        eprintln!("compare: no Leddar stream, so no iGPR baseline row");
+        return Ok(Vec::new());
+    }
+    let feats = super::features::dataset_features(&data.ds, &curb_igpr::LeddarParams::default())?;
+    let with_leddar = |idx: &[usize]| -> Vec<usize> {
+        idx.iter()
+            .copied()
+            .filter(|&i| data.samples[i].leddar.is_some_and(|l| l < feats.len()))
+            .collect()
+    };
+    let (train, val) = (with_leddar(&data.train), with_leddar(&data.val));
+    let leddar_of = |i: usize| data.samples[i].leddar.unwrap_or(0);
+    let fit: Vec<_> = train
+        .iter()
+        .map(|&i| (feats[leddar_of(i)].clone(), data.samples[i].label))
+        .collect();
+    let query: Vec<_> = val.iter().map(|&i| feats[leddar_of(i)].clone()).collect();
+    let decided = super::features::baseline(&fit, &query)?;
+    let preds: Vec<curb_report::Prediction> = val
+        .iter()
+        .zip(decided)
+        .map(|(&i, (predicted, p))| {
+            let s = &data.samples[i];
+            curb_report::Prediction {
+                truth: s.label,
+                predicted,
+                p_positive: p as f32,
+                logits: None,
+                session: s.session.clone(),
+                timestamp_ms: s.timestamp_ms,
+                tags: s.tags.clone(),
+                id: format!("leddar#{}", leddar_of(i)),
+            }
+        })
+        .collect();
+    Ok(vec![(
+        "igpr-baseline".to_string(),
+        curb_report::evaluate(&preds),
+    )])
 }
 
 /// Run the command.
