@@ -89,17 +89,8 @@ fn sections(path: &Path) -> (Vec<u32>, u64) {
         Ok(t) => t,
         Err(e) => panic!("{}: {e}", path.display()),
     };
-    let n = 3;
-    let mut state = 0x2545_f491_u32;
-    let mut next = move || {
-        state ^= state << 13;
-        state ^= state >> 17;
-        state ^= state << 5;
-        (state as f32 / u32::MAX as f32) * 2.0 - 1.0
-    };
-    let images: Vec<f32> = (0..n * 225 * 225).map(|_| next()).collect();
-    let leddar: Vec<f32> = (0..n * 16).map(|_| next()).collect();
-    let logits = match trained.try_logits(&images, &leddar, n) {
+    let batch = curb_model::bench::synthetic_batch(3);
+    let logits = match trained.try_logits(&batch.images, &batch.leddar, batch.n) {
         Ok(l) => l,
         Err(e) => panic!("{}: {e}", path.display()),
     };
