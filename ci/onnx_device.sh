@@ -5,10 +5,10 @@
 #   3. onnx.checker(full_check) + onnxruntime logits vs tract logits (ci/onnx_check.py, in a
 #      throwaway venv);
 #   4. the tract-only binary (--no-default-features) gives the same `val` report as burn;
-#   5. cross build for aarch64-unknown-linux-gnu and `predict` under qemu-user (skipped with a
-#      message when the target, the cross gcc or qemu is missing; CURBFUSE_REQUIRE_AARCH64=1
-#      makes that a failure).
-# Needs: python3 (venv), network for pip. Uses CARGO_TARGET_DIR when set.
+#   5. cross build for aarch64-unknown-linux-gnu (profile `device-ci`: dependencies at
+#      opt-level 1, to keep CI short) and `predict` under qemu-user, logits compared with x86_64's.
+#      Installs the rustup target and Debian's cross gcc + qemu-user when they are missing.
+# Needs: python3 (venv), network for pip, rustup and apt. Uses CARGO_TARGET_DIR when set.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
@@ -57,17 +57,31 @@ cmp "$work/burn.json" "$work/tract.json"
 echo "val reports identical"
 
 echo "== aarch64 cross build + predict under qemu"
-have_target=$(rustup target list --installed 2>/dev/null | grep -c '^aarch64-unknown-linux-gnu$' || true)
-if [ "$have_target" = "0" ] || ! command -v aarch64-linux-gnu-gcc >/dev/null || ! command -v qemu-aarch64 >/dev/null; then
-  msg="aarch64 skipped: needs \`rustup target add aarch64-unknown-linux-gnu\` and \`apt-get install gcc-aarch64-linux-gnu libc6-dev-arm64-cross qemu-user\`"
-  if [ "${CURBFUSE_REQUIRE_AARCH64:-0}" = "1" ]; then echo "$msg"; exit 1; fi
-  echo "$msg"
+# Install what is missing: the Rust target (rustup) and Debian's cross gcc, libc and qemu-user.
+# CURBFUSE_REQUIRE_AARCH64=0 turns a failed install into a skip (a machine without network).
+require="${CURBFUSE_REQUIRE_AARCH64:-1}"
+skip() {
+  echo "aarch64 skipped: $1"
+  if [ "$require" = "1" ]; then exit 1; fi
   exit 0
+}
+if ! rustup target list --installed 2>/dev/null | grep -q '^aarch64-unknown-linux-gnu$'; then
+  rustup target add aarch64-unknown-linux-gnu || skip "\`rustup target add aarch64-unknown-linux-gnu\` failed"
+fi
+if ! command -v aarch64-linux-gnu-gcc >/dev/null || ! command -v qemu-aarch64 >/dev/null; then
+  sudo=""
+  if [ "$(id -u)" != "0" ]; then sudo="sudo"; fi
+  { $sudo apt-get update -qq && DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq \
+      gcc-aarch64-linux-gnu libc6-dev-arm64-cross qemu-user >/dev/null; } ||
+    skip "apt-get install gcc-aarch64-linux-gnu libc6-dev-arm64-cross qemu-user failed"
 fi
 export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER=aarch64-linux-gnu-gcc
 export CC_aarch64_unknown_linux_gnu=aarch64-linux-gnu-gcc
-cargo build --locked --no-default-features --bin curbfuse --target aarch64-unknown-linux-gnu
-arm="$target/aarch64-unknown-linux-gnu/debug/curbfuse"
+start=$(date +%s)
+cargo build --locked --no-default-features --bin curbfuse --target aarch64-unknown-linux-gnu \
+  --profile device-ci
+echo "aarch64 build: $(( $(date +%s) - start )) s"
+arm="$target/aarch64-unknown-linux-gnu/device-ci/curbfuse"
 file "$arm" 2>/dev/null || true
 (cd "$work" && qemu-aarch64 -L /usr/aarch64-linux-gnu "$arm" predict --model model.onnx --data data --dump arm.json --json > arm_frames.json)
 "$work/venv/bin/python" - "$work/dump.json" "$work/arm.json" <<'PY'

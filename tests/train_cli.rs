@@ -118,6 +118,11 @@ fn tiny_model_trains_and_loss_falls() {
     ] {
         assert!(run.join(f).is_file(), "missing {f}");
     }
+    // Camera frames were decoded once into curb-data's frame cache beside the runs.
+    let cached = std::fs::read_dir(tmp.path().join("runs/cache"))
+        .map(|d| d.filter_map(|e| e.ok()).count())
+        .unwrap_or(0);
+    assert_eq!(cached, 1, "one frame cache file under runs/cache");
     let csv = read(&run.join("results.csv"));
     let lines: Vec<&str> = csv.lines().collect();
     assert_eq!(lines.len(), 4, "{csv}");

@@ -65,7 +65,14 @@ impl LogitsSource for BurnSource {
 /// `train` feature).
 pub fn open_model(path: &Path, threads: usize) -> anyhow::Result<Box<dyn LogitsSource>> {
     if path.extension().is_some_and(|e| e == "onnx") {
-        let m = OnnxModel::load(path, curb_infer::InferOptions { threads }).map_err(bad_input)?;
+        let m = OnnxModel::load(
+            path,
+            curb_infer::InferOptions {
+                threads,
+                batch: None,
+            },
+        )
+        .map_err(bad_input)?;
         return Ok(Box::new(m));
     }
     #[cfg(feature = "train")]

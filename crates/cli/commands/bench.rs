@@ -18,10 +18,14 @@ pub struct Args {
     /// tract threads for `--model` (1 = the device default).
     #[arg(long, default_value_t = 1)]
     threads: usize,
-    /// Write the `--model` figures as JSON
-    /// (`{"batch1_median_ms", "batch1_p99_ms", "batch32_fps", "threads"}`).
+    /// Write the `--model` figures as JSON (`{"batch1_median_ms", "batch1_p99_ms",
+    /// "batch32_fps", "threads", "batch1_symbolic_median_ms"}`).
     #[arg(long)]
     json: Option<PathBuf>,
+    /// With `--model`: also time every node of tract's batch-1 plan and print where the time
+    /// goes (per node and per operator kind).
+    #[arg(long)]
+    profile: bool,
 }
 
 #[derive(Debug, clap::Subcommand)]
@@ -72,7 +76,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(Suite::Igpr(a)) => bench_igpr::run(a),
         Some(Suite::Lidar(a)) => bench_lidar::run(a),
         None => match &args.model {
-            Some(m) => bench_onnx::run(m, args.threads, args.json.as_deref()),
+            Some(m) => bench_onnx::run(m, args.threads, args.json.as_deref(), args.profile),
             None => Err(crate::bad_input(anyhow::anyhow!(
                 "give --model FILE.onnx or a suite (sim, data, train, igpr, lidar); see --help"
             ))),

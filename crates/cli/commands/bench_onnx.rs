@@ -14,14 +14,16 @@ use crate::bad_input;
 /// The `--json` document.
 #[derive(Debug, Clone, Serialize)]
 pub struct BenchResult {
-    /// Median batch-1 latency, milliseconds.
+    /// Median batch-1 latency, milliseconds (plan specialized to batch 1).
     pub batch1_median_ms: f64,
-    /// 99th-percentile batch-1 latency, milliseconds.
+    /// 99th-percentile batch-1 latency, milliseconds (plan specialized to batch 1).
     pub batch1_p99_ms: f64,
-    /// Frames per second at batch 32.
+    /// Frames per second at batch 32 (plan specialized to batch 32).
     pub batch32_fps: f64,
     /// tract worker threads.
     pub threads: usize,
+    /// Median batch-1 latency of the plan optimized with the batch axis left symbolic, ms.
+    pub batch1_symbolic_median_ms: f64,
 }
 
 /// Deterministic inputs in [-1, 1] (xorshift), `n` frames.
@@ -50,9 +52,8 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[i.min(sorted.len() - 1)]
 }
 
-/// Measure `model` and return the numbers (batch 1: ≥ 300 runs or 3 s; batch 32: ≥ 5 runs or 3 s,
-/// after warm-up).
-pub fn measure(model: &mut OnnxModel) -> anyhow::Result<BenchResult> {
+/// Batch-1 latencies of `model`, sorted, ms (≥ 300 runs or 3 s after 20 warm-up runs).
+pub fn latencies(model: &mut OnnxModel) -> anyhow::Result<Vec<f64>> {
     let one = batch(model, 1, 7)?;
     for _ in 0..20 {
         model.run(&one)?;
@@ -68,6 +69,11 @@ pub fn measure(model: &mut OnnxModel) -> anyhow::Result<BenchResult> {
         }
     }
     ms.sort_by(f64::total_cmp);
+    Ok(ms)
+}
+
+/// Frames/s of `model` at batch 32 (≥ 5 runs or 3 s after one warm-up run).
+pub fn throughput32(model: &mut OnnxModel) -> anyhow::Result<f64> {
     let b32 = batch(model, 32, 11)?;
     model.run(&b32)?;
     let (mut runs, start) = (0usize, Instant::now());
@@ -78,39 +84,100 @@ pub fn measure(model: &mut OnnxModel) -> anyhow::Result<BenchResult> {
             break;
         }
     }
-    let fps = (runs * 32) as f64 / start.elapsed().as_secs_f64();
-    Ok(BenchResult {
-        batch1_median_ms: percentile(&ms, 0.5),
-        batch1_p99_ms: percentile(&ms, 0.99),
-        batch32_fps: fps,
-        threads: model.threads(),
-    })
+    Ok((runs * 32) as f64 / start.elapsed().as_secs_f64())
+}
+
+/// Measure the model at `path`: batch-1 latency with a plan specialized to batch 1 (what
+/// `predict` runs on a device), batch-32 throughput with a plan specialized to 32, and batch-1
+/// latency of the symbolic-batch plan for comparison.
+pub fn measure(path: &Path, threads: usize) -> anyhow::Result<(BenchResult, OnnxModel)> {
+    let load = |batch| {
+        OnnxModel::load(
+            path,
+            InferOptions {
+                threads: threads.max(1),
+                batch,
+            },
+        )
+        .map_err(bad_input)
+    };
+    let mut one = load(Some(1))?;
+    let ms = latencies(&mut one)?;
+    let fps = throughput32(&mut load(Some(32))?)?;
+    let sym = latencies(&mut load(None)?)?;
+    Ok((
+        BenchResult {
+            batch1_median_ms: percentile(&ms, 0.5),
+            batch1_p99_ms: percentile(&ms, 0.99),
+            batch32_fps: fps,
+            threads: one.threads(),
+            batch1_symbolic_median_ms: percentile(&sym, 0.5),
+        },
+        one,
+    ))
 }
 
 /// Run the benchmark on `model` with `threads` tract threads; print it and write `json`.
-pub fn run(model: &Path, threads: usize, json: Option<&Path>) -> anyhow::Result<()> {
-    let mut m = OnnxModel::load(
-        model,
-        InferOptions {
-            threads: threads.max(1),
-        },
-    )
-    .map_err(bad_input)?;
-    let r = measure(&mut m)?;
+pub fn run(model: &Path, threads: usize, json: Option<&Path>, profile: bool) -> anyhow::Result<()> {
+    let (r, mut m) = measure(model, threads)?;
     println!(
         "tract {} ({} model, {} thread(s)): batch 1 median {:.3} ms, p99 {:.3} ms ({:.0} frames/s); \
-         batch 32 {:.1} frames/s",
+         batch 32 {:.1} frames/s; batch 1 on the symbolic-batch plan {:.3} ms",
         model.display(),
         m.branches(),
         r.threads,
         r.batch1_median_ms,
         r.batch1_p99_ms,
         1e3 / r.batch1_median_ms.max(1e-9),
-        r.batch32_fps
+        r.batch32_fps,
+        r.batch1_symbolic_median_ms
     );
+    if profile {
+        print_profile(&mut m)?;
+    }
     if let Some(j) = json {
         std::fs::write(j, serde_json::to_string_pretty(&r)?)
             .map_err(|e| anyhow::anyhow!("{}: {e}", j.display()))?;
+    }
+    Ok(())
+}
+
+/// Print where tract's batch-1 plan spends its time: by operator kind, then the slowest nodes.
+fn print_profile(m: &mut OnnxModel) -> anyhow::Result<()> {
+    const RUNS: usize = 100;
+    let one = batch(m, 1, 7)?;
+    m.node_profile(&one, 10)?;
+    let nodes = m.node_profile(&one, RUNS)?;
+    let total: f64 = nodes.iter().map(|n| n.ms).sum();
+    let mut by_op: std::collections::BTreeMap<&str, (f64, usize)> = Default::default();
+    for n in &nodes {
+        let e = by_op.entry(n.op.as_str()).or_default();
+        e.0 += n.ms;
+        e.1 += 1;
+    }
+    let mut ops: Vec<_> = by_op.into_iter().collect();
+    ops.sort_by(|a, b| b.1.0.total_cmp(&a.1.0));
+    println!(
+        "profile: batch-1 plan, {} nodes, {total:.3} ms per run inside nodes ({RUNS} runs)",
+        nodes.len()
+    );
+    println!("  by operator:");
+    for (op, (ms, count)) in ops.iter().filter(|o| o.1.0 > 0.0).take(12) {
+        println!(
+            "    {op:<24} {count:>3} nodes {ms:>8.3} ms {:>5.1} %",
+            100.0 * ms / total.max(1e-12)
+        );
+    }
+    println!("  slowest nodes:");
+    for n in nodes.iter().take(12) {
+        let detail: String = n.detail.chars().take(110).collect();
+        println!(
+            "    {:>8.3} ms {:>5.1} %  {} ({})  {detail}",
+            n.ms,
+            100.0 * n.ms / total.max(1e-12),
+            n.name,
+            n.op
+        );
     }
     Ok(())
 }

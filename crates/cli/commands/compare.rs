@@ -108,7 +108,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let name = args.name.clone().unwrap_or_else(|| "exp".into());
     let out = curb_model::train::next_run_dir(&args.project, &name, args.exist_ok);
     std::fs::create_dir_all(&out)?;
-    let mut data = curb_model::data::Prepared::open(&data_dir, &cfg).map_err(model_err)?;
+    let mut data = super::train::prepare(&data_dir, &cfg)?;
     eprintln!(
         "compare: {} samples ({}), train {} / val {} → {}",
         data.samples.len(),

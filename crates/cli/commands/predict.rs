@@ -205,6 +205,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &args.model,
         InferOptions {
             threads: args.threads.max(1),
+            // Frames run one at a time: a plan made for batch 1.
+            batch: Some(1),
         },
     )
     .map_err(bad_input)?;

@@ -198,6 +198,28 @@ impl Observer for CliObserver {
     }
 }
 
+/// Where decoded camera frames are cached (curb-data's u8 frame cache, one file per dataset,
+/// keyed by the dataset's content): `runs/cache`, beside `runs/datasets`.
+pub fn cache_dir() -> PathBuf {
+    PathBuf::from("runs").join("cache")
+}
+
+/// Open, pair and split `data_dir` for `cfg`, building the frame cache with a progress bar.
+pub fn prepare(data_dir: &Path, cfg: &TrainConfig) -> anyhow::Result<curb_model::data::Prepared> {
+    let bar = std::cell::RefCell::new(None::<Progress>);
+    let progress = |done: usize, total: usize| {
+        let mut b = bar.borrow_mut();
+        let p = b.get_or_insert_with(|| Progress::new("cache frames", total as u64));
+        p.set(done as u64, "");
+    };
+    let data =
+        curb_model::data::Prepared::open(data_dir, cfg, &cache_dir(), &progress).map_err(model_err);
+    if let Some(p) = bar.into_inner() {
+        p.finish();
+    }
+    data
+}
+
 /// Export `weights/best.ckpt` of a run to `best.onnx` (+ `model.json`) beside it, when this build
 /// has the exporter; failures are reported, not fatal (the burn weights are the result).
 pub fn export_best(run_dir: &Path) {
@@ -257,7 +279,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         cfg.model.to_burn().summary(),
         rayon::current_num_threads()
     );
-    let mut data = curb_model::data::Prepared::open(&data_dir, &cfg).map_err(model_err)?;
+    let mut data = prepare(&data_dir, &cfg)?;
     eprintln!(
         "data: {} samples ({}), train {} / val {}",
         data.samples.len(),

@@ -18,4 +18,4 @@ pub mod runtime;
 
 pub use error::{Error, Result};
 pub use meta::{Branches, MODEL_IO_VERSION, ModelMeta};
-pub use runtime::{Batch, InferOptions, OnnxModel};
+pub use runtime::{Batch, InferOptions, NodeTime, OnnxModel};

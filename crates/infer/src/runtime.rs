@@ -21,12 +21,33 @@ pub struct InferOptions {
     /// Worker threads for tract's matrix kernels (1 = run on the calling thread, the device
     /// default).
     pub threads: usize,
+    /// Specialize a graph whose batch axis is symbolic to this many frames before optimizing
+    /// (None = keep it symbolic). tract picks its kernels and buffer layout for concrete shapes
+    /// only, so a plan made for batch 1 runs single frames much faster than a symbolic one;
+    /// batches of another size are still accepted (run in chunks, zero-padded).
+    pub batch: Option<usize>,
 }
 
 impl Default for InferOptions {
     fn default() -> Self {
-        InferOptions { threads: 1 }
+        InferOptions {
+            threads: 1,
+            batch: None,
+        }
     }
+}
+
+/// Time spent in one node of the optimized plan (see [`OnnxModel::node_profile`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodeTime {
+    /// Node name in the plan.
+    pub name: String,
+    /// tract operator name (e.g. `OptMatMul`, `Im2col`).
+    pub op: String,
+    /// tract's one-line description of the operator (kernel, geometry).
+    pub detail: String,
+    /// Mean time per run, milliseconds.
+    pub ms: f64,
 }
 
 /// What a graph input carries.
@@ -298,6 +319,15 @@ impl OnnxModel {
         let out = typed.output_fact(0).map_err(|e| onnx_err(path, e))?;
         check_fact(path, "output `logits`", out, &[2])?;
 
+        let mut typed = typed;
+        if let (None, Some(n)) = (fixed, opts.batch.filter(|&n| n >= 1)) {
+            let fact = typed.input_fact(0).map_err(|e| onnx_err(path, e))?;
+            if let Some(TDim::Sym(sym)) = fact.shape.iter().next().cloned() {
+                let subs = std::collections::HashMap::from([(sym, TDim::Val(n as i64))]);
+                typed = typed.set_symbols(&subs).map_err(|e| onnx_err(path, e))?;
+                fixed = Some(n);
+            }
+        }
         let threads = opts.threads.max(1);
         let run_opts = RunOptions {
             executor: (threads > 1).then(|| Executor::multithread(threads)),
@@ -358,17 +388,48 @@ impl OnnxModel {
     pub fn run(&mut self, batch: &Batch) -> Result<Vec<[f32; 2]>> {
         let mut out = Vec::with_capacity(batch.n);
         match self.fixed_batch {
-            None => self.run_chunk(batch, 0, batch.n, batch.n, &mut out)?,
+            None => self.run_chunk(batch, 0, batch.n, batch.n, &mut out, None)?,
             Some(size) => {
                 let mut start = 0;
                 while start < batch.n {
                     let len = size.min(batch.n - start);
-                    self.run_chunk(batch, start, len, size, &mut out)?;
+                    self.run_chunk(batch, start, len, size, &mut out, None)?;
                     start += len;
                 }
             }
         }
         Ok(out)
+    }
+
+    /// Time every node of the optimized plan over `runs` runs of `batch` (which must fit one
+    /// run: at most the fixed batch size). Returns the nodes by falling time per run, ms.
+    pub fn node_profile(&mut self, batch: &Batch, runs: usize) -> Result<Vec<NodeTime>> {
+        let padded = self.fixed_batch.unwrap_or(batch.n);
+        if batch.n == 0 || batch.n > padded {
+            return Err(Error::Input(format!(
+                "node_profile: {} frames do not fit a plan for batch {padded}",
+                batch.n
+            )));
+        }
+        let mut acc = Vec::new();
+        let mut out = Vec::new();
+        for _ in 0..runs.max(1) {
+            out.clear();
+            self.run_chunk(batch, 0, batch.n, padded, &mut out, Some(&mut acc))?;
+        }
+        let nodes = self.plan.model().nodes();
+        let mut v: Vec<NodeTime> = acc
+            .iter()
+            .zip(nodes)
+            .map(|(ms, n)| NodeTime {
+                name: n.name.clone(),
+                op: n.op.name().to_string(),
+                detail: n.op.info().map(|i| i.join("; ")).unwrap_or_default(),
+                ms: ms / runs.max(1) as f64,
+            })
+            .collect();
+        v.sort_by(|a, b| b.ms.total_cmp(&a.ms));
+        Ok(v)
     }
 
     /// Logits of one frame, preprocessed with the model's own parameters.
@@ -393,6 +454,7 @@ impl OnnxModel {
         len: usize,
         padded: usize,
         out: &mut Vec<[f32; 2]>,
+        node_ms: Option<&mut Vec<f64>>,
     ) -> Result<()> {
         if len == 0 {
             return Ok(());
@@ -419,7 +481,22 @@ impl OnnxModel {
             .map_err(run_err)?;
             values.push(TValue::from(t));
         }
-        let res = self.state.run(values).map_err(run_err)?;
+        let res = match node_ms {
+            None => self.state.run(values).map_err(run_err)?,
+            Some(acc) => {
+                acc.resize(self.plan.model().nodes().len(), 0.0);
+                self.state
+                    .run_plan_with_eval(values, |ctx, st, node, input| {
+                        let t = std::time::Instant::now();
+                        let r = tract_onnx::tract_core::plan::eval(ctx, st, node, input);
+                        if let Some(a) = acc.get_mut(node.id) {
+                            *a += t.elapsed().as_secs_f64() * 1e3;
+                        }
+                        r
+                    })
+                    .map_err(run_err)?
+            }
+        };
         let logits = res
             .first()
             .ok_or_else(|| Error::Input("model returned no output".into()))?;

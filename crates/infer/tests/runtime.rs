@@ -261,8 +261,20 @@ fn runs_every_branch_single_and_batched() -> Result<()> {
 fn two_threads_give_the_same_logits() -> Result<()> {
     let dir = tmp();
     let path = write_model(dir.path(), &spec(Branches::Fusion))?;
-    let mut one = OnnxModel::load(&path, InferOptions { threads: 1 })?;
-    let mut two = OnnxModel::load(&path, InferOptions { threads: 2 })?;
+    let mut one = OnnxModel::load(
+        &path,
+        InferOptions {
+            threads: 1,
+            batch: None,
+        },
+    )?;
+    let mut two = OnnxModel::load(
+        &path,
+        InferOptions {
+            threads: 2,
+            batch: None,
+        },
+    )?;
     assert_eq!(two.threads(), 2);
     let (f, l) = (frame(3), leddar(3));
     assert_close(

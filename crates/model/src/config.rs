@@ -24,6 +24,7 @@
 //! | `train.threads` | 0 | CPU threads; 0 = all cores | 0..=256 |
 //! | `train.max_train_batches` | 0 | cap on steps per epoch (quick runs); 0 = all | |
 //! | `preprocess.*` | see `curb_data::Preprocess` | image/Leddar normalization | |
+//! | `augment.*` | see `curb_data::AugmentConfig` (on: ±10° rotation, ±10 % shift and zoom, ±5° shear, ±20 % brightness/contrast, blur p 0.2) | camera augmentation of training batches | |
 //! | `[[curriculum]]` | none | stages: `name`, `epochs`, `include`/`exclude` tag filters | |
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -222,6 +223,8 @@ pub struct TrainConfig {
     pub train: TrainSection,
     /// `[preprocess]`.
     pub preprocess: curb_data::Preprocess,
+    /// `[augment]`: camera augmentation of training batches (curb-data's; never Leddar).
+    pub augment: curb_data::AugmentConfig,
     /// `[[curriculum]]` stages; empty = all frames every epoch. When given, their epochs must
     /// sum to `train.epochs`.
     pub curriculum: Vec<Stage>,
@@ -372,6 +375,10 @@ impl TrainConfig {
             .leddar
             .check()
             .map_err(|m| cfg_err("preprocess.leddar", m))?;
+        if let Err(m) = self.augment.check() {
+            let key = m.split_whitespace().next().unwrap_or("augment").to_string();
+            return Err(cfg_err(&key, m[key.len()..].trim()));
+        }
         if !self.curriculum.is_empty() {
             for (i, s) in self.curriculum.iter().enumerate() {
                 if s.epochs == 0 {

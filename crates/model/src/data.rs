@@ -2,28 +2,20 @@
 //! preprocess (curb-data's one implementation), and assemble `[N,1,225,225]` / `[N,16]` buffers.
 use std::path::Path;
 
-use curb_data::preprocess::IMAGE_PIXELS;
-use curb_data::{Dataset, Label, PairingMode, Sample, Split};
-use rayon::prelude::*;
+use curb_data::loader::{Inputs, Loader};
+use curb_data::{AugmentConfig, Dataset, FrameCache, Label, PairingMode, Sample, Split};
 
 use crate::config::{PairingChoice, TrainConfig};
 use crate::error::{Error, Result};
-use crate::model::{Branches, N_CHANNELS};
+use crate::model::Branches;
 
-/// One batch in the model's layout.
-#[derive(Debug, Clone, Default)]
-pub struct Batch {
-    /// `n·1·225·225` normalized gray values (empty without camera).
-    pub images: Vec<f32>,
-    /// `n·16` preprocessed Leddar values (empty without Leddar).
-    pub leddar: Vec<f32>,
-    /// Class index per frame (negative 0, positive 1).
-    pub labels: Vec<usize>,
-    /// Frames in the batch.
-    pub n: usize,
-}
+/// One batch in the model's layout: curb-data's batch (`images` `[n,1,225,225]`, `leddar`
+/// `[n,16]`), with `images` (`leddar`) left empty when the model has no camera (Leddar) branch.
+pub use curb_data::loader::Batch;
 
-/// A dataset ready for training and evaluation: samples with their split, frames decoded once.
+/// A dataset ready for training and evaluation: samples with their split; camera frames decoded
+/// once into curb-data's u8 frame cache on disk (read per batch, never held in memory), Leddar
+/// frames preprocessed by curb-data's loader per batch.
 #[derive(Debug)]
 pub struct Prepared {
     /// The dataset.
@@ -36,12 +28,16 @@ pub struct Prepared {
     pub train: Vec<usize>,
     /// Indices of val samples.
     pub val: Vec<usize>,
-    /// Gray 225×225 frames per camera record (empty when the camera is unused).
-    frames: Vec<Vec<u8>>,
-    /// Preprocessed Leddar per Leddar record (empty when the Leddar is unused).
-    leddar: Vec<[f32; N_CHANNELS]>,
+    /// The decoded-frame cache (None when the camera is unused).
+    cache: Option<FrameCache>,
+    /// Whether the model reads Leddar frames.
+    uses_leddar: bool,
     /// Preprocessing parameters.
     preprocess: curb_data::Preprocess,
+    /// Camera augmentation of training batches (None = off).
+    augment: Option<AugmentConfig>,
+    /// Seed of the augmentation draws.
+    seed: u64,
     /// By-label pairing re-draws the Leddar partners each epoch.
     val_fraction: f64,
     /// Non-fatal findings (pairing, split, class balance).
@@ -67,14 +63,25 @@ pub fn pairing_mode(cfg: &TrainConfig, ds: &Dataset) -> PairingMode {
 }
 
 impl Prepared {
-    /// Open `dir`, pair, split and decode every frame the model needs.
-    pub fn open(dir: &Path, cfg: &TrainConfig) -> Result<Self> {
+    /// Open `dir`, pair, split, and build (or reuse) the frame cache in `cache_dir` when the
+    /// model has a camera branch. `progress(done, total)` reports the cache build.
+    pub fn open(
+        dir: &Path,
+        cfg: &TrainConfig,
+        cache_dir: &Path,
+        progress: &dyn Fn(usize, usize),
+    ) -> Result<Self> {
         let ds = Dataset::open(dir)?;
-        Self::from_dataset(ds, cfg)
+        Self::from_dataset(ds, cfg, cache_dir, progress)
     }
 
     /// [`Prepared::open`] on an opened dataset.
-    pub fn from_dataset(ds: Dataset, cfg: &TrainConfig) -> Result<Self> {
+    pub fn from_dataset(
+        ds: Dataset,
+        cfg: &TrainConfig,
+        cache_dir: &Path,
+        progress: &dyn Fn(usize, usize),
+    ) -> Result<Self> {
         let branches = cfg.model.branches;
         if branches.uses_camera() && ds.camera.is_none() {
             return Err(Error::Data(format!(
@@ -154,34 +161,10 @@ impl Prepared {
         warnings.sort();
         warnings.dedup();
 
-        let frames = if branches.uses_camera() {
-            let cam = ds.camera.as_deref().unwrap_or(&[]);
-            let mut used = vec![false; cam.len()];
-            for s in &samples {
-                if let Some(c) = s.camera {
-                    used[c] = true;
-                }
-            }
-            cam.par_iter()
-                .zip(used.par_iter())
-                .map(|(rec, &u)| {
-                    if !u {
-                        return Ok(Vec::new());
-                    }
-                    let f = curb_data::preprocess::load_gray_frame(&ds.image_path(rec))?;
-                    Ok(f.0)
-                })
-                .collect::<Result<Vec<_>>>()?
+        let cache = if branches.uses_camera() {
+            Some(FrameCache::open_or_build(&ds, cache_dir, progress)?)
         } else {
-            Vec::new()
-        };
-        let leddar = if branches.uses_leddar() {
-            let led = ds.leddar.as_deref().unwrap_or(&[]);
-            led.iter()
-                .map(|r| cfg.preprocess.leddar.apply(&r.distances))
-                .collect()
-        } else {
-            Vec::new()
+            None
         };
         Ok(Prepared {
             ds,
@@ -189,9 +172,11 @@ impl Prepared {
             samples,
             train,
             val,
-            frames,
-            leddar,
+            cache,
+            uses_leddar: branches.uses_leddar(),
             preprocess: cfg.preprocess,
+            augment: Some(cfg.augment).filter(|a| a.enabled && branches.uses_camera()),
+            seed: cfg.train.seed,
             val_fraction: cfg.data.val_fraction,
             warnings,
         })
@@ -215,23 +200,22 @@ impl Prepared {
         Ok(())
     }
 
-    /// Whether camera frames are loaded.
+    /// Whether the model reads camera frames.
     pub fn has_camera(&self) -> bool {
-        !self.frames.is_empty()
+        self.cache.is_some()
     }
 
-    /// Whether Leddar frames are loaded.
+    /// Whether the model reads Leddar frames.
     pub fn has_leddar(&self) -> bool {
-        !self.leddar.is_empty()
+        self.uses_leddar
     }
 
-    /// The gray frame of a sample (225·225 bytes), if it has one.
-    pub fn gray(&self, sample: usize) -> Option<&[u8]> {
-        let c = self.samples[sample].camera?;
-        self.frames
-            .get(c)
-            .map(|f| f.as_slice())
-            .filter(|f| !f.is_empty())
+    /// The cached (not augmented) gray frame of a sample (225·225 bytes), if it has one.
+    pub fn gray(&self, sample: usize) -> Option<Vec<u8>> {
+        let c = self.samples.get(sample)?.camera?;
+        let mut out = vec![0u8; curb_data::preprocess::IMAGE_PIXELS];
+        self.cache.as_ref()?.read_into(c, &mut out).ok()?;
+        Some(out)
     }
 
     /// The raw Leddar distances of a sample (metres), if it has them.
@@ -258,34 +242,31 @@ impl Prepared {
         }
     }
 
-    /// Assemble a batch of `idx` (sample indices) into `out`.
-    pub fn fill(&self, idx: &[usize], out: &mut Batch) {
-        let n = idx.len();
-        out.n = n;
-        out.labels.clear();
-        out.labels
-            .extend(idx.iter().map(|&i| self.samples[i].label.index()));
-        out.images.clear();
-        if self.has_camera() {
-            out.images.resize(n * IMAGE_PIXELS, 0.0);
-            let ip = self.preprocess.image;
-            out.images
-                .par_chunks_mut(IMAGE_PIXELS)
-                .zip(idx.par_iter())
-                .for_each(|(dst, &i)| {
-                    if let Some(f) = self.gray(i) {
-                        ip.normalize_into(f, dst);
-                    }
-                });
+    /// Assemble a batch of `idx` (sample indices) into `out` through curb-data's loader. With
+    /// `train_epoch`, camera frames get that epoch's augmentation draw (when configured); without,
+    /// they are used as cached (validation).
+    pub fn fill(&self, idx: &[usize], train_epoch: Option<usize>, out: &mut Batch) -> Result<()> {
+        let inputs = Inputs {
+            camera: self.has_camera(),
+            leddar: self.has_leddar(),
+        };
+        let augment = train_epoch.and(self.augment);
+        let loader = Loader::new(
+            &self.ds,
+            &self.samples,
+            self.cache.as_ref(),
+            self.preprocess,
+            augment,
+            inputs,
+            self.seed,
+        )?;
+        loader.batch_into(idx, train_epoch.unwrap_or(0) as u64, out)?;
+        if !inputs.camera {
+            out.images.clear();
         }
-        out.leddar.clear();
-        if self.has_leddar() {
-            for &i in idx {
-                match self.samples[i].leddar.and_then(|l| self.leddar.get(l)) {
-                    Some(v) => out.leddar.extend_from_slice(v),
-                    None => out.leddar.extend_from_slice(&[0.0; N_CHANNELS]),
-                }
-            }
+        if !inputs.leddar {
+            out.leddar.clear();
         }
+        Ok(())
     }
 }

@@ -273,7 +273,7 @@ pub fn predict(
     let mut out = Vec::with_capacity(idx.len());
     let mut b = Batch::default();
     for chunk in idx.chunks(VAL_CHUNK) {
-        data.fill(chunk, &mut b);
+        data.fill(chunk, None, &mut b)?;
         let (img, led, _) = batch_tensors(&b, device);
         let v = to_vec_f32(model.forward(img, led))?;
         out.extend(v.chunks_exact(2).map(|c| [c[0], c[1]]));
@@ -450,7 +450,7 @@ pub fn train(
         let mut lr = 0.0;
         for (k, chunk) in order.chunks(bs).take(steps).enumerate() {
             lr = cfg.lr_at(epoch, progress.step, spe);
-            data.fill(chunk, &mut batch);
+            data.fill(chunk, Some(epoch), &mut batch)?;
             let (m, loss, ok) = train_step(model, &mut optim, &batch, lr, &device)?;
             model = m;
             if !loss.is_finite() {
@@ -650,7 +650,7 @@ pub fn worst_errors(
         .into_iter()
         .take(k)
         .map(|(_, i, p)| curb_report::plots::ErrorFrame {
-            image: data.gray(i).map(|g| g.to_vec()),
+            image: data.gray(i),
             leddar: data.leddar_distances(i),
             caption: format!(
                 "truth {}, p(pos)={:.2}, {}",

@@ -108,21 +108,38 @@ fn check(branches: Branches, batchnorm: bool, seed: u64) -> R<f32> {
     let dir = tempfile::tempdir()?;
     let path = dir.path().join("m.onnx");
     std::fs::write(&path, &ex.bytes)?;
-    let mut model = OnnxModel::load(&path, InferOptions::default())?;
+    let model = OnnxModel::load(&path, InferOptions::default())?;
     assert_eq!(model.fixed_batch(), None, "batch axis must be symbolic");
 
-    for (batch, want) in [&random, &real].into_iter().zip(&wants) {
-        let got = model.run(batch)?;
-        worst = worst.max(max_diff(&got, want));
-        for i in 0..batch.len() {
-            let mut one = Batch::new();
-            let (im, le) = (
-                batch.image().get(i * IMAGE_PIXELS..(i + 1) * IMAGE_PIXELS),
-                batch.leddar().get(i * N_CHANNELS..(i + 1) * N_CHANNELS),
-            );
-            one.push_normalized(io, im, le)?;
-            let g1 = model.run(&one)?;
-            worst = worst.max(max_diff(&g1, &want[i..i + 1]));
+    // The same file with the batch axis left symbolic, and specialized to batch 1 and 4 (a
+    // batch of another size then runs in zero-padded chunks).
+    let mut models = vec![model];
+    for n in [1, 4] {
+        let m = OnnxModel::load(
+            &path,
+            InferOptions {
+                batch: Some(n),
+                ..InferOptions::default()
+            },
+        )?;
+        assert_eq!(m.fixed_batch(), Some(n));
+        models.push(m);
+    }
+    for model in &mut models {
+        for (batch, want) in [&random, &real].into_iter().zip(&wants) {
+            let got = model.run(batch)?;
+            assert_eq!(got.len(), batch.len());
+            worst = worst.max(max_diff(&got, want));
+            for i in 0..batch.len() {
+                let mut one = Batch::new();
+                let (im, le) = (
+                    batch.image().get(i * IMAGE_PIXELS..(i + 1) * IMAGE_PIXELS),
+                    batch.leddar().get(i * N_CHANNELS..(i + 1) * N_CHANNELS),
+                );
+                one.push_normalized(io, im, le)?;
+                let g1 = model.run(&one)?;
+                worst = worst.max(max_diff(&g1, &want[i..i + 1]));
+            }
         }
     }
     assert!(

@@ -1,0 +1,84 @@
+//! `Prepared`: frames come from curb-data's on-disk cache, training batches get the epoch's
+//! camera augmentation, validation batches never do, and Leddar inputs are never augmented.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+use std::path::Path;
+
+use curb_model::TrainConfig;
+use curb_model::data::{Batch, Prepared};
+use curb_model::model::Branches;
+
+fn dataset(dir: &Path) {
+    curb_sim::simulate(&curb_sim::SimConfig::default(), dir, 24, 5, &mut |_| {}).unwrap();
+}
+
+fn fill(p: &Prepared, idx: &[usize], epoch: Option<usize>) -> Batch {
+    let mut b = Batch::default();
+    p.fill(idx, epoch, &mut b).unwrap();
+    b
+}
+
+#[test]
+fn train_batches_are_augmented_per_epoch_and_val_batches_are_not() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    let cache = tmp.path().join("cache");
+    dataset(&data);
+    let cfg = TrainConfig::default();
+    assert!(cfg.augment.enabled, "augmentation is on by default");
+    let p = Prepared::open(&data, &cfg, &cache, &|_, _| {}).unwrap();
+    let caches: Vec<_> = std::fs::read_dir(&cache).unwrap().collect();
+    assert_eq!(caches.len(), 1, "one cache file for the dataset");
+
+    let idx: Vec<usize> = p.train.iter().copied().take(6).collect();
+    let val = fill(&p, &idx, None);
+    assert_eq!(val.n, idx.len());
+    assert_eq!(val.images.len(), idx.len() * 225 * 225);
+    assert_eq!(val, fill(&p, &idx, None), "validation batches are fixed");
+    // The validation image is the cached frame, normalized (mean 0.5, std 0.5 by default).
+    let g = p.gray(idx[0]).unwrap();
+    assert!(
+        (val.images[1000] - (g[1000] as f32 / 255.0 - 0.5) / 0.5).abs() < 1e-6,
+        "val image = normalized cached frame"
+    );
+
+    let e0 = fill(&p, &idx, Some(0));
+    assert_eq!(
+        e0,
+        fill(&p, &idx, Some(0)),
+        "an epoch's draw is reproducible"
+    );
+    assert_ne!(e0.images, val.images, "train images are augmented");
+    assert_ne!(
+        e0.images,
+        fill(&p, &idx, Some(1)).images,
+        "each epoch draws anew"
+    );
+    assert_eq!(e0.leddar, val.leddar, "Leddar inputs are never augmented");
+    assert_eq!(e0.labels, val.labels);
+
+    let mut off = cfg.clone();
+    off.augment.enabled = false;
+    let q = Prepared::open(&data, &off, &cache, &|_, _| {}).unwrap();
+    assert_eq!(fill(&q, &idx, Some(0)), val, "augment.enabled = false");
+}
+
+#[test]
+fn single_branch_batches_leave_the_other_input_empty() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    let cache = tmp.path().join("cache");
+    dataset(&data);
+    let mut cfg = TrainConfig::default();
+    cfg.model.branches = Branches::Leddar;
+    let p = Prepared::open(&data, &cfg, &cache, &|_, _| {}).unwrap();
+    assert!(!cache.exists(), "no frame cache without a camera branch");
+    let b = fill(&p, &p.train[..4], Some(0));
+    assert!(b.images.is_empty());
+    assert_eq!(b.leddar.len(), 4 * 16);
+
+    cfg.model.branches = Branches::Camera;
+    let p = Prepared::open(&data, &cfg, &cache, &|_, _| {}).unwrap();
+    let b = fill(&p, &p.train[..4], None);
+    assert!(b.leddar.is_empty());
+    assert_eq!(b.images.len(), 4 * 225 * 225);
+}
