@@ -46,7 +46,7 @@ pub struct BurnSource(pub curb_model::Trained);
 #[cfg(feature = "train")]
 impl LogitsSource for BurnSource {
     fn branches(&self) -> Branches {
-        curb_model::export::io_branches(self.0.branches())
+        self.0.branches()
     }
     fn preprocess(&self) -> Preprocess {
         self.0.preprocess
@@ -198,7 +198,7 @@ pub fn select_samples(
             Branches::Fusion => default_mode(ds),
         },
     };
-    if branches.uses_image() && ds.camera.is_none() {
+    if branches.uses_camera() && ds.camera.is_none() {
         return Err(bad_input(anyhow::anyhow!(
             "{}: a {branches} model needs camera frames (camera.csv)",
             ds.root.display()
@@ -248,7 +248,7 @@ pub fn sample_inputs(
     s: &Sample,
     branches: Branches,
 ) -> anyhow::Result<(Option<GrayFrame>, Option<curb_data::LeddarDistances>)> {
-    let image = if branches.uses_image() {
+    let image = if branches.uses_camera() {
         let rec = s
             .camera
             .and_then(|i| ds.camera.as_ref()?.get(i))

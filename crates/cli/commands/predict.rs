@@ -117,7 +117,7 @@ fn predict_one(
     let b = model.branches();
     dump.inputs.push_normalized(
         b,
-        b.uses_image().then(|| batch.image()),
+        b.uses_camera().then(|| batch.image()),
         b.uses_leddar().then(|| batch.leddar()),
     )?;
     dump.logits.push(logits);
@@ -145,7 +145,7 @@ fn frame(
 
 fn single(model: &mut OnnxModel, args: &Args, dump: &mut Dump) -> anyhow::Result<Vec<Frame>> {
     let b = model.branches();
-    let image = match (&args.image, b.uses_image()) {
+    let image = match (&args.image, b.uses_camera()) {
         (Some(p), true) => Some(curb_data::preprocess::load_gray_frame(p)?),
         (None, true) => {
             return Err(bad_input(anyhow::anyhow!(
@@ -168,7 +168,7 @@ fn single(model: &mut OnnxModel, args: &Args, dump: &mut Dump) -> anyhow::Result
     let shown = args
         .image
         .as_deref()
-        .filter(|_| b.uses_image())
+        .filter(|_| b.uses_camera())
         .map(display);
     Ok(vec![frame(shown, None, None, logits, ms)])
 }

@@ -35,11 +35,13 @@ pub const KEYS: [&str; 9] = [
     "run_id",
 ];
 
-/// Which sensor branches a model uses (and therefore which graph inputs it has).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+/// Which sensor branches a model uses (and therefore which graph inputs it has). The one
+/// definition: curb-model re-exports it for its configs and checkpoints.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum Branches {
-    /// Camera and Leddar: inputs `image` and `leddar`.
+    /// Camera and Leddar: inputs `image` and `leddar` (the full FusionNet).
+    #[default]
     Fusion,
     /// Camera only: input `image`.
     Camera,
@@ -48,8 +50,11 @@ pub enum Branches {
 }
 
 impl Branches {
+    /// All three, in the order the ablation table lists them.
+    pub const ALL: [Branches; 3] = [Branches::Camera, Branches::Leddar, Branches::Fusion];
+
     /// Whether the model reads the camera image.
-    pub fn uses_image(self) -> bool {
+    pub fn uses_camera(self) -> bool {
         matches!(self, Branches::Fusion | Branches::Camera)
     }
 
@@ -90,6 +95,14 @@ impl Branches {
 impl std::fmt::Display for Branches {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for Branches {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        Branches::parse(s)
+            .ok_or_else(|| format!("unknown branches `{s}` (expected fusion, camera or leddar)"))
     }
 }
 

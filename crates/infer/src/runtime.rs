@@ -98,7 +98,7 @@ impl Batch {
         image: Option<&GrayFrame>,
         leddar: Option<&LeddarDistances>,
     ) -> Result<()> {
-        if branches.uses_image() {
+        if branches.uses_camera() {
             let frame = image.ok_or_else(|| {
                 Error::Input(format!("a {branches} model needs a camera image per frame"))
             })?;
@@ -132,7 +132,7 @@ impl Batch {
         image: Option<&[f32]>,
         leddar: Option<&[f32]>,
     ) -> Result<()> {
-        if branches.uses_image() {
+        if branches.uses_camera() {
             match image {
                 Some(v) if v.len() == IMAGE_PIXELS => self.image.extend_from_slice(v),
                 _ => {

@@ -84,7 +84,7 @@ const BIAS: [f32; 2] = [0.25, -0.5];
 /// Expected logits for one frame (`image` normalized values, `leddar` normalized values).
 fn expected(b: Branches, image: &[f32], leddar: &[f32]) -> [f32; 2] {
     let mut feats = Vec::new();
-    if b.uses_image() {
+    if b.uses_camera() {
         feats.push(image.iter().map(|&v| v as f64).sum::<f64>() as f32 / image.len() as f32);
     }
     if b.uses_leddar() {
@@ -131,7 +131,7 @@ fn write_model(dir: &Path, s: &Spec) -> Result<std::path::PathBuf> {
     };
     let mut feats = Vec::new();
     let mut k = 0usize;
-    if s.branches.uses_image() {
+    if s.branches.uses_camera() {
         g.input.push(value_info(
             "image",
             &[batch_dim(&s.batch), Dim::N(1), Dim::N(225), Dim::N(225)],

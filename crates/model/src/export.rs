@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 
 use burn::prelude::*;
 use burn_onnx::export::{AxisSpec, InputSpec, OnnxExporter};
-use curb_infer::meta::{BATCH_DIM, Branches as IoBranches, LOGITS_OUTPUT, ModelMeta};
+use curb_infer::meta::{BATCH_DIM, LOGITS_OUTPUT, ModelMeta};
 use onnx_ir::{Message, ModelProto};
 
 use crate::error::{Error, Result};
@@ -34,15 +34,6 @@ pub struct Exported {
     pub meta: ModelMeta,
     /// Why `export_dynamic` could not be used (`None` when it was).
     pub dynamic_export_error: Option<String>,
-}
-
-/// The contract's branch names for the model's branches.
-pub fn io_branches(b: Branches) -> IoBranches {
-    match b {
-        Branches::Fusion => IoBranches::Fusion,
-        Branches::Camera => IoBranches::Camera,
-        Branches::Leddar => IoBranches::Leddar,
-    }
 }
 
 fn export_err(what: &str, e: impl std::fmt::Display) -> Error {
@@ -105,7 +96,7 @@ fn trace(net: &FusionNet, device: &Device) -> Result<(Vec<u8>, Option<String>)> 
 /// Export `net` (in validation mode) with contract metadata `meta`. The branches in `meta` must
 /// match the network's.
 pub fn export_onnx(net: &FusionNet, meta: &ModelMeta, device: &Device) -> Result<Exported> {
-    if io_branches(net.branches()) != meta.branches {
+    if net.branches() != meta.branches {
         return Err(Error::Internal(format!(
             "export: metadata says {} but the network is {}",
             meta.branches,
@@ -136,7 +127,7 @@ pub fn export_trained(trained: &Trained, out: &Path, curbfuse_version: &str) -> 
     let meta = ModelMeta::new(
         curbfuse_version,
         trained.preprocess,
-        io_branches(trained.branches()),
+        trained.branches(),
         &run_id,
     );
     let exported = export_onnx(&trained.model, &meta, &trained.device)?;
@@ -370,12 +361,7 @@ mod tests {
     fn export_has_contract_names_symbolic_batch_and_metadata() -> Result<()> {
         for b in Branches::ALL {
             let net = tiny(b);
-            let meta = ModelMeta::new(
-                "0.0.0",
-                curb_data::Preprocess::default(),
-                io_branches(b),
-                "r1",
-            );
+            let meta = ModelMeta::new("0.0.0", curb_data::Preprocess::default(), b, "r1");
             let ex = export_onnx(&net, &meta, &crate::default_device())?;
             let m = ModelProto::parse_from_bytes(&ex.bytes).map_err(|e| export_err("test", e))?;
             let g = m

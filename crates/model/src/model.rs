@@ -9,7 +9,6 @@ use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, Linear, LinearConfig, PaddingConfig2d};
 use burn::prelude::*;
 use burn::tensor::activation::relu;
-use serde::{Deserialize, Serialize};
 
 use crate::error::Error;
 
@@ -20,62 +19,9 @@ pub const N_CHANNELS: usize = curb_data::N_CHANNELS;
 /// Number of output classes (negative = 0, positive = 1).
 pub const N_CLASSES: usize = 2;
 
-/// Which sensor branches feed the head.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
-#[serde(rename_all = "lowercase")]
-pub enum Branches {
-    /// Camera and Leddar (the full FusionNet).
-    #[default]
-    Fusion,
-    /// Camera branch only.
-    Camera,
-    /// Leddar branch only.
-    Leddar,
-}
-
-impl Branches {
-    /// All three, in the order the ablation table lists them.
-    pub const ALL: [Branches; 3] = [Branches::Camera, Branches::Leddar, Branches::Fusion];
-
-    /// Whether the camera branch is used.
-    pub fn uses_camera(self) -> bool {
-        matches!(self, Branches::Fusion | Branches::Camera)
-    }
-
-    /// Whether the Leddar branch is used.
-    pub fn uses_leddar(self) -> bool {
-        matches!(self, Branches::Fusion | Branches::Leddar)
-    }
-
-    /// The config spelling (`fusion`, `camera`, `leddar`).
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Branches::Fusion => "fusion",
-            Branches::Camera => "camera",
-            Branches::Leddar => "leddar",
-        }
-    }
-}
-
-impl std::fmt::Display for Branches {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
-impl std::str::FromStr for Branches {
-    type Err = String;
-    fn from_str(s: &str) -> std::result::Result<Self, String> {
-        match s {
-            "fusion" => Ok(Branches::Fusion),
-            "camera" => Ok(Branches::Camera),
-            "leddar" => Ok(Branches::Leddar),
-            other => Err(format!(
-                "unknown branches `{other}` (expected fusion, camera or leddar)"
-            )),
-        }
-    }
-}
+/// Which sensor branches feed the head (curb-infer's definition, shared with the device runtime
+/// and the model contract).
+pub use curb_infer::Branches;
 
 /// FusionNet architecture. | Name | Default | Purpose |
 /// |---|---|---|

@@ -7,7 +7,7 @@ use burn::prelude::*;
 use curb_data::preprocess::IMAGE_PIXELS;
 use curb_data::{GrayFrame, N_CHANNELS, Preprocess};
 use curb_infer::{Batch, InferOptions, OnnxModel};
-use curb_model::export::{export_onnx, io_branches};
+use curb_model::export::export_onnx;
 use curb_model::{Branches, FusionNet, FusionNetConfig};
 
 const TOL: f32 = 1e-4;
@@ -43,7 +43,7 @@ fn structured(seed: u64) -> GrayFrame {
 fn burn_logits(net: &FusionNet, b: &Batch, br: curb_infer::Branches) -> Vec<[f32; 2]> {
     let device = curb_model::default_device();
     let n = b.len();
-    let img = br.uses_image().then(|| {
+    let img = br.uses_camera().then(|| {
         Tensor::<4>::from_data(
             TensorData::new(b.image().to_vec(), [n, 1, 225, 225]),
             &device,
@@ -78,7 +78,7 @@ fn check(branches: Branches, batchnorm: bool, seed: u64) -> R<f32> {
         .with_batchnorm(batchnorm)
         .init(&device)
         .valid();
-    let io = io_branches(branches);
+    let io = branches;
     let meta = curb_infer::ModelMeta::new("test", Preprocess::default(), io, "parity");
     // Exporting traces the module on burn's capture device, which leaves BatchNorm's running
     // statistics there: compute every burn reference before exporting.
