@@ -77,6 +77,8 @@ pub struct BenchIgprResult {
     pub gp_lml_grad_ms: f64,
     /// ms of a full hyper-parameter learning (BFGS, 3 restarts).
     pub gp_learn_ms: f64,
+    /// Log marginal likelihood + gradient evaluations of that learning (all starts).
+    pub gp_learn_evaluations: u64,
     /// ns per 16 × 16 kernel factorisation with faer (in place, no allocation).
     pub chol16_faer_ns: f64,
     /// ns per 16 × 16 kernel factorisation with a textbook loop.
@@ -233,7 +235,12 @@ pub fn bench_igpr(args: &Args) -> anyhow::Result<BenchIgprResult> {
         Ok(curb_igpr::log_marginal_likelihood(&x, &y, &theta, 0.0)?)
     })?;
     let learn = GpParams::new(theta).learn(true).restarts(3).check()?;
-    let gp_learn_ms = time_ms(1, || Ok(learn.fit(&x, &y)?.log_marginal_likelihood()))?;
+    let mut gp_learn_evaluations = 0;
+    let gp_learn_ms = time_ms(1, || {
+        let fit = learn.fit(&x, &y)?;
+        gp_learn_evaluations = fit.optimisation().map_or(0, |r| r.evaluations);
+        Ok(fit.log_marginal_likelihood())
+    })?;
 
     let (chol16_faer_ns, chol16_plain_ns) = curb_igpr::gp::bench_small_cholesky(16, 9);
 
@@ -256,6 +263,7 @@ pub fn bench_igpr(args: &Args) -> anyhow::Result<BenchIgprResult> {
         gp_fit_predict_ms,
         gp_lml_grad_ms,
         gp_learn_ms,
+        gp_learn_evaluations,
         chol16_faer_ns,
         chol16_plain_ns,
     };
@@ -290,8 +298,8 @@ pub fn bench_igpr(args: &Args) -> anyhow::Result<BenchIgprResult> {
         r.us_per_frame, r.undefined_frames
     );
     println!(
-        "  GP N={}: fit+predict(mean,std) {:.2} ms; lml+grad {:.2} ms; learn (BFGS, 3 restarts) {:.1} ms",
-        r.gp_n, r.gp_fit_predict_ms, r.gp_lml_grad_ms, r.gp_learn_ms
+        "  GP N={}: fit+predict(mean,std) {:.2} ms; lml+grad {:.2} ms; learn (BFGS, 3 restarts) {:.1} ms ({} lml+grad evaluations)",
+        r.gp_n, r.gp_fit_predict_ms, r.gp_lml_grad_ms, r.gp_learn_ms, r.gp_learn_evaluations
     );
     println!(
         "  16x16 kernel Cholesky: faer {:.0} ns, textbook loop {:.0} ns",

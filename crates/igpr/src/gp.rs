@@ -138,7 +138,9 @@ impl ThetaBounds {
 /// | `optimizer` | BFGS | quasi-Newton method (argmin) on ln θ | BFGS or L-BFGS(m ≥ 1) |
 /// | `restarts` | 3 | extra random (log-uniform, seeded) starts inside the bounds | 0..=100 |
 /// | `seed` | 0 | seed of the restart draws | any |
-/// | `max_iters` | 200 | iterations per start | ≥ 1 |
+/// | `max_iters` | 200 | iterations per start (a cap; the tolerances below normally stop a start after 10–30) | ≥ 1 |
+/// | `tol_grad` | 1e-5 | a start has converged when the L2 norm of the −lml gradient (optimiser variables) is below this (scikit-learn's L-BFGS-B: `pgtol` 1e-5) | > 0 |
+/// | `tol_cost` | 1e-9 | …or when an iteration changes −lml by less than this times max(\|lml(start)\|, 1) (L-BFGS-B: `factr`·ε ≈ 2.2e-9) | > 0 |
 /// | `max_jitter` | 1e-6 | largest jitter added to the diagonal, relative to σf² + σn², when the Cholesky fails | [0, 1) |
 /// | `allow_duplicate_x` | false | accept repeated x values (otherwise [`Error::DuplicateX`]) | — |
 #[derive(Debug, Clone, PartialEq)]
@@ -150,6 +152,8 @@ pub struct GpParams {
     restarts: usize,
     seed: u64,
     max_iters: u64,
+    tol_grad: f64,
+    tol_cost: f64,
     max_jitter: f64,
     allow_duplicate_x: bool,
 }
@@ -164,6 +168,8 @@ impl Default for GpParams {
             restarts: 3,
             seed: 0,
             max_iters: 200,
+            tol_grad: 1e-5,
+            tol_cost: 1e-9,
             max_jitter: 1e-6,
             allow_duplicate_x: false,
         }
@@ -213,6 +219,16 @@ impl GpParams {
         self.max_iters = max_iters;
         self
     }
+    /// Gradient-norm tolerance of one start.
+    pub fn tol_grad(mut self, tol: f64) -> Self {
+        self.tol_grad = tol;
+        self
+    }
+    /// Relative cost-change tolerance of one start.
+    pub fn tol_cost(mut self, tol: f64) -> Self {
+        self.tol_cost = tol;
+        self
+    }
     /// Largest relative diagonal jitter.
     pub fn max_jitter(mut self, max_jitter: f64) -> Self {
         self.max_jitter = max_jitter;
@@ -248,6 +264,15 @@ impl GpParams {
                 value: 0.0,
                 reason: "must be >= 1",
             });
+        }
+        for (name, v) in [("tol_grad", self.tol_grad), ("tol_cost", self.tol_cost)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::InvalidHyperParameter {
+                    name,
+                    value: v,
+                    reason: "must be finite and > 0",
+                });
+            }
         }
         if !(self.max_jitter.is_finite() && (0.0..1.0).contains(&self.max_jitter)) {
             return Err(Error::InvalidHyperParameter {
@@ -287,7 +312,11 @@ impl GpValidParams {
                 p.optimizer,
                 p.restarts,
                 p.seed,
-                p.max_iters,
+                optimize::Tolerances {
+                    max_iters: p.max_iters,
+                    grad: p.tol_grad,
+                    cost_rel: p.tol_cost,
+                },
                 p.max_jitter,
             )?;
             (r.theta, Some(r))
@@ -527,7 +556,7 @@ impl GpFit {
         (mean, var)
     }
 
-    /// Posterior mean and predictive variance Var[y*] = Var[f(x*)] + σn² (what scikit-learn's
+    /// Posterior mean and predictive variance Var\[y*\] = Var\[f(x*)\] + σn² (what scikit-learn's
     /// `predict(return_std=True)` squares, and what the iGPR tests use).
     pub fn predict_noisy(&self, xs: &[f64]) -> (Vec<f64>, Vec<f64>) {
         let (m, mut v) = self.predict(xs);
@@ -561,17 +590,16 @@ pub(crate) fn lml_and_grad(
 ) -> Result<(f64, [f64; 3])> {
     let n = x.len();
     let fit = GpFit::factor(x, y, *theta, max_jitter)?;
-    // K⁻¹ from L: solve L Lᵀ X = I column by column (n ≤ a few thousand here).
-    let mut kinv = Mat::<f64>::identity(n, n);
-    faer::linalg::triangular_solve::solve_lower_triangular_in_place(
+    // K⁻¹ = L⁻ᵀ L⁻¹ (lower triangle only): a triangular inverse plus a triangular product,
+    // ≈ ⅔ n³ flops instead of 2 n³ for two dense triangular solves against the identity.
+    let mut kinv = Mat::<f64>::zeros(n, n);
+    let mut buf =
+        MemBuffer::new(faer::linalg::cholesky::llt::inverse::inverse_scratch::<f64>(n, Par::Seq));
+    faer::linalg::cholesky::llt::inverse::inverse(
+        kinv.as_mut(),
         fit.l.as_ref(),
-        kinv.as_mut(),
         Par::Seq,
-    );
-    faer::linalg::triangular_solve::solve_upper_triangular_in_place(
-        fit.l.as_ref().transpose(),
-        kinv.as_mut(),
-        Par::Seq,
+        MemStack::new(&mut buf),
     );
     // ∂lml/∂θj = ½ tr((ααᵀ − K⁻¹) ∂K/∂θj); the matrices are symmetric, so sum the lower
     // triangle twice and the diagonal once.

@@ -266,7 +266,7 @@ pub struct Profile {
     pub x: Vec<f64>,
     /// Posterior mean (prior mean included).
     pub mean: Vec<f64>,
-    /// Posterior latent variance Var[f] (add σn² for a new observation's variance).
+    /// Posterior latent variance Var\[f\] (add σn² for a new observation's variance).
     pub var: Vec<f64>,
 }
 
@@ -302,7 +302,7 @@ impl IgprFit {
         self.mean_line.map_or(0.0, |l| l.at(x))
     }
 
-    /// Posterior mean (prior mean included) and latent variance Var[f] at each abscissa (units
+    /// Posterior mean (prior mean included) and latent variance Var\[f\] at each abscissa (units
     /// of y and y²; rotated frame when PCA is on).
     pub fn predict(&self, xs: &[f64]) -> (Vec<f64>, Vec<f64>) {
         let (mut m, v) = self.gp.predict(xs);
@@ -312,7 +312,7 @@ impl IgprFit {
         (m, v)
     }
 
-    /// Mean and predictive variance Var[f] + σn² at one abscissa; `scratch` avoids allocation.
+    /// Mean and predictive variance Var\[f\] + σn² at one abscissa; `scratch` avoids allocation.
     pub fn predict_one(&self, x: f64, scratch: &mut Vec<f64>) -> (f64, f64) {
         let (m, v) = self.gp.predict_one(x, scratch);
         let sn = self.theta.sigma_n;

@@ -1,6 +1,15 @@
 //! Leddar M16 curb features: the 16 channel distances become (forward distance, height) points
-//! with the mounting geometry, iGPR (fixed, pre-trained θ) finds the pavement profile, and the
-//! points beyond it give the step.
+//! with the mounting geometry, a ground model (the pavement line, and a parallel lower line
+//! beyond a drop) is fitted, iGPR (fixed, pre-trained θ) finds the profile of the heights above
+//! that model and flags the outliers, and the two lines refitted on the inliers give the step.
+//!
+//! Why a ground model first: the walker's pitch (±2°) tilts flat pavement by up to ±12 cm at
+//! the far end of the fan, and a GP with a 1 m length scale bends across a drop and swallows
+//! the surface beyond it. Both surfaces are tilted alike, so the drop is the offset between two
+//! parallel lines whatever the pitch. Two physical facts make the fit robust: a spurious echo
+//! (leaf, dust, rain) is always nearer than the surface its beam meets, so it lies *above* the
+//! ground and never below; and the curb face is hidden from the walker, so beyond the edge
+//! every beam meets the lower surface.
 //!
 //! Geometry: channel c with depression angle a (below horizontal) and distance d gives
 //! x = d cos a (metres forward of the sensor) and z = h − d sin a (metres above the pavement
@@ -37,14 +46,18 @@ use crate::robust::{huber_line, median};
 /// | Name | Default | Purpose | Range |
 /// |---|---|---|---|
 /// | `theta` | σf 0.05, l 1.0, σn 0.01 | fixed, pre-trained GP θ of the pavement profile: smooth over ~1 m so a curb edge cannot be absorbed | each > 0 |
-/// | `ground_tol_m` | 0.05 | T₀ = points within this height of the nominal pavement (z = 0); fewer than 3 → Huber line instead | > 0 |
+/// | `ground_tol_m` | 0.05 | spread of the prior on the pavement height at the walker (z = 0) in the ground model, and T₀ = points within this height of the ground model; fewer than 3 → Huber line instead | > 0 |
 /// | `ssv_resolution_m` | 0.03 | SSV lattice Ls (finer than the ≈ 5–10 cm channel spacing, so each return is kept) | ≥ 0 |
 /// | `test_extension_m` | 0.6 | l_e: test points up to this far beyond the support range | ≥ 0 |
 /// | `t_m` | 0.0025 | max predictive variance of an inlier, m² (σ ≤ 5 cm) | > 0 |
 /// | `t_d` | 3.0 | max normalised residual of an inlier | > 0 |
+/// | `t_d_above` | 2.3 | max normalised residual of an inlier above the profile (final test after iGPR; spurious echoes are always above the ground, so this side may be stricter than `t_d`) | > 0 |
 /// | `max_iterations` | 10 | iGPR rounds | ≥ 1 |
 /// | `step_min_m` | 0.03 | smallest height change beyond the profile that counts as a step | > 0 |
-/// | `step_min_points` | 2 | returns beyond the profile needed to call a step | ≥ 1 |
+/// | `step_min_points` | 2 | returns beyond the edge (on the lower line, or above the profile for a rise) needed to call a step | ≥ 1 |
+/// | `single_return_drop_m` | 0.06 | a drop seen by a single return counts when it is at least this deep (edges near the far end of the fan) | > 0 |
+/// | `step_gain` | 1.0 | a drop must lower the ground model's truncated cost by this many capped residuals (t_d·σn)² over a single pavement line | ≥ 0 |
+/// | `pitch_sd_deg` | 2.0 | spread of the walker's pitch: prior on the common slope of the ground-model lines (regularises frames with few returns on one side) | > 0 |
 /// | `ground_check_m` | 0.15 | the profile at the nearest return must be within this of z = 0 (paper eq. 16), else the frame is implausible and its geometric features are missing | > 0 |
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -61,12 +74,20 @@ pub struct LeddarParams {
     pub t_m: f64,
     /// Normalised-residual threshold.
     pub t_d: f64,
+    /// Normalised-residual threshold above the profile.
+    pub t_d_above: f64,
     /// iGPR rounds.
     pub max_iterations: usize,
     /// Minimum step height, metres.
     pub step_min_m: f64,
-    /// Minimum returns beyond the profile for a step.
+    /// Minimum returns beyond the edge for a step.
     pub step_min_points: usize,
+    /// Depth from which one lower return is enough for a drop, metres.
+    pub single_return_drop_m: f64,
+    /// Cost reduction a drop needs over a single pavement line, in capped residuals.
+    pub step_gain: f64,
+    /// Prior spread of the walker's pitch, degrees.
+    pub pitch_sd_deg: f64,
     /// Plausibility bound of the profile at the nearest return, metres.
     pub ground_check_m: f64,
 }
@@ -80,9 +101,13 @@ impl Default for LeddarParams {
             test_extension_m: 0.6,
             t_m: 0.0025,
             t_d: 3.0,
+            t_d_above: 2.3,
             max_iterations: 10,
             step_min_m: 0.03,
             step_min_points: 2,
+            single_return_drop_m: 0.06,
+            step_gain: 1.0,
+            pitch_sd_deg: 2.0,
             ground_check_m: 0.15,
         }
     }
@@ -113,13 +138,16 @@ pub struct LeddarFeatures {
     pub step_distance_m: Option<f64>,
     /// Returns on the pavement profile.
     pub n_inliers: Option<u32>,
-    /// Outlying returns below the profile.
+    /// Returns below the pavement profile: on the lower surface beyond a drop, or outlying
+    /// below.
     pub n_below: Option<u32>,
     /// Outlying returns above the profile.
     pub n_above: Option<u32>,
-    /// RMS of the inliers' residuals from the profile, metres.
+    /// RMS of the ground returns' residuals from the profile (pavement and lower surface),
+    /// metres.
     pub residual_rms_m: Option<f64>,
-    /// Slope dz/dx of the pavement (Huber line through the inliers), metres per metre.
+    /// Slope dz/dx of the pavement in the sensor frame (the common slope of the ground-model
+    /// lines through the inliers; ≈ tan of the walker's pitch on flat ground), metres per metre.
     pub slope: Option<f64>,
     /// Channels without an echo (empty, or beyond the maximum range).
     pub n_no_echo: u32,
@@ -213,9 +241,11 @@ pub struct LeddarPoint {
 pub struct LeddarAnalysis {
     /// Valid returns.
     pub points: Vec<LeddarPoint>,
-    /// The iGPR fit.
+    /// The iGPR fit, on the heights above the ground model; its `inliers` are the final
+    /// classification (after the stricter test above the profile, `t_d_above`).
     pub fit: Option<IgprFit>,
-    /// Residual z − m(x) of each point (empty without a fit).
+    /// Residual of each point from the profile: its height above the ground model minus the
+    /// iGPR mean there (empty without a fit).
     pub residuals: Vec<f64>,
     /// The features.
     pub features: LeddarFeatures,
@@ -294,10 +324,27 @@ impl FeatureExtractor {
             ("ground_tol_m", params.ground_tol_m),
             ("step_min_m", params.step_min_m),
             ("ground_check_m", params.ground_check_m),
+            ("pitch_sd_deg", params.pitch_sd_deg),
+            ("single_return_drop_m", params.single_return_drop_m),
+            ("t_d_above", params.t_d_above),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(bad(name, v, "must be finite and > 0"));
             }
+        }
+        if !(params.step_gain.is_finite() && params.step_gain >= 0.0) {
+            return Err(bad(
+                "step_gain",
+                params.step_gain,
+                "must be finite and >= 0",
+            ));
+        }
+        if !(params.theta.sigma_n.is_finite() && params.theta.sigma_n > 0.0) {
+            return Err(bad(
+                "theta.sigma_n",
+                params.theta.sigma_n,
+                "must be finite and > 0",
+            ));
         }
         if params.step_min_points == 0 {
             return Err(bad("step_min_points", 0.0, "must be >= 1"));
@@ -310,8 +357,8 @@ impl FeatureExtractor {
             .t_m(params.t_m)
             .t_d(params.t_d)
             .max_iterations(params.max_iterations)
-            // Zero mean: the mount geometry puts the pavement at z = 0, and a free line would
-            // tilt to swallow a step seen by few pavement returns.
+            // Zero mean: the GP sees heights above the ground model (≈ 0 on the ground), and a
+            // free line would tilt to swallow a step seen by few pavement returns.
             .prior_mean(PriorMean::Zero)
             .profile_points(0)
             .check()?;
@@ -395,19 +442,29 @@ impl FeatureExtractor {
             )));
         }
         let n = points.len();
-        let mut x = [0.0; N_CHANNELS];
-        let mut z = [0.0; N_CHANNELS];
-        let mut init = [false; N_CHANNELS];
+        let mut xa = [0.0; N_CHANNELS];
+        let mut za = [0.0; N_CHANNELS];
         for (i, p) in points.iter().enumerate() {
-            x[i] = p.x_m;
-            z[i] = p.z_m;
-            init[i] = p.z_m.abs() <= self.params.ground_tol_m;
+            xa[i] = p.x_m;
+            za[i] = p.z_m;
         }
-        let (x, z, init) = (&x[..n], &z[..n], &init[..n]);
+        let (x, z) = (&xa[..n], &za[..n]);
+        let p = &self.params;
+        // 1. Ground model: the pavement line, and a parallel lower line beyond a drop.
+        let ground = self.ground_model(x, z);
+        // 2. iGPR on the heights above that model: the GP follows what the lines miss and
+        //    the inlier test flags the spurious echoes (which always lie above the ground).
+        let mut zf = [0.0; N_CHANNELS];
+        let mut init = [false; N_CHANNELS];
+        for i in 0..n {
+            zf[i] = z[i] - ground.level(x[i]);
+            init[i] = zf[i].abs() <= p.ground_tol_m;
+        }
+        let (zf, init) = (&zf[..n], &init[..n]);
         let fit = if init.iter().filter(|&&b| b).count() >= 3 {
-            self.igpr.fit_with_initial(x, z, init)
+            self.igpr.fit_with_initial(x, zf, init)
         } else {
-            self.igpr.fit(x, z)
+            self.igpr.fit(x, zf)
         };
         let fit = match fit {
             Ok(f) => f,
@@ -426,15 +483,23 @@ impl FeatureExtractor {
         };
         let mut scratch = Vec::with_capacity(n);
         let mut resid = vec![0.0; n];
-        let mut prof = [0.0; N_CHANNELS];
+        let mut gp_near = 0.0;
+        let near = (0..n).min_by(|&a, &b| x[a].total_cmp(&x[b])).unwrap_or(0);
+        let mut fit = fit;
         for i in 0..n {
-            let (m, _) = fit.predict_one(x[i], &mut scratch);
-            prof[i] = m;
-            resid[i] = z[i] - m;
+            let (m, c) = fit.predict_one(x[i], &mut scratch);
+            resid[i] = zf[i] - m;
+            if i == near {
+                gp_near = m;
+            }
+            // Spurious echoes lie above the ground only, so the test above the profile may be
+            // stricter than the symmetric iGPR test (which also guards the fit below).
+            if fit.inliers[i] && resid[i] > p.t_d_above * c.sqrt() {
+                fit.inliers[i] = false;
+            }
         }
         // Plausibility at the walker (eq. 16): the profile under the nearest return.
-        let near = (0..n).min_by(|&a, &b| x[a].total_cmp(&x[b])).unwrap_or(0);
-        if prof[near].abs() > self.params.ground_check_m {
+        if (ground.level(x[near]) + gp_near).abs() > p.ground_check_m {
             let mut a = done(LeddarFeatures::missing(
                 n_no_echo,
                 FeatureStatus::Implausible,
@@ -443,78 +508,76 @@ impl FeatureExtractor {
             a.residuals = resid;
             return Ok(a);
         }
+        let inl = &fit.inliers;
+        // Counts as before the ground model: returns on the pavement profile, below it (on
+        // the lower line beyond a drop, or outlying below) and above it.
         let (mut n_in, mut n_below, mut n_above) = (0u32, 0u32, 0u32);
         let mut ss = 0.0;
+        let mut n_ss = 0u32;
         let mut x_in_max = f64::NEG_INFINITY;
         for i in 0..n {
-            if fit.inliers[i] {
-                n_in += 1;
+            if inl[i] {
                 ss += resid[i] * resid[i];
+                n_ss += 1;
                 x_in_max = x_in_max.max(x[i]);
+                if x[i] >= ground.split {
+                    n_below += 1;
+                } else {
+                    n_in += 1;
+                }
             } else if resid[i] < 0.0 {
                 n_below += 1;
             } else {
                 n_above += 1;
             }
         }
-        let residual_rms_m = (n_in > 0).then(|| (ss / f64::from(n_in)).sqrt());
-        let (xi, zi): (Vec<f64>, Vec<f64>) = (0..n)
-            .filter(|&i| fit.inliers[i])
-            .map(|i| (x[i], z[i]))
-            .unzip();
-        let slope = (xi.len() >= 2).then(|| huber_line(&xi, &zi, 1.345, 1e-3).slope);
-        // Step: outlying returns beyond the last pavement return whose height differs from the
-        // profile by at least step_min_m, all on the majority side.
-        let p = &self.params;
-        let beyond = |i: usize| !fit.inliers[i] && x[i] > x_in_max - 0.01;
-        let (mut dn, mut up) = (0usize, 0usize);
-        for i in 0..n {
-            if beyond(i) && resid[i].abs() >= p.step_min_m {
-                if resid[i] < 0.0 {
-                    dn += 1;
-                } else {
-                    up += 1;
-                }
-            }
-        }
-        let drop = dn >= up;
-        let cnt = dn.max(up);
+        let residual_rms_m = (n_ss > 0).then(|| (ss / f64::from(n_ss)).sqrt());
         let (mut step_detected, mut step_height_m, mut step_distance_m) = (Some(false), None, None);
-        if cnt >= p.step_min_points && x_in_max.is_finite() {
-            let cand: Vec<usize> = (0..n)
-                .filter(|&i| {
-                    beyond(i) && resid[i].abs() >= p.step_min_m && (resid[i] < 0.0) == drop
-                })
-                .collect();
-            let max_abs = cand.iter().map(|&i| resid[i].abs()).fold(0.0, f64::max);
-            // Face returns of a rising curb sit part-way up; the surface beyond is the larger
-            // residuals.
-            let big: Vec<f64> = cand
-                .iter()
-                .filter(|&&i| resid[i].abs() >= 0.5 * max_abs)
-                .map(|&i| resid[i])
-                .collect();
-            let h = -median(&big);
-            let first = cand
-                .iter()
-                .copied()
-                .min_by(|&a, &b| x[a].total_cmp(&x[b]))
-                .unwrap_or(cand[0]);
-            let dist = if drop {
-                // The ray to the first lower return crossed the pavement level beyond the
-                // edge; the edge lies between the last pavement return and that crossing.
-                let zp = prof[first];
-                let t = (self.height - zp) / (self.height - z[first]);
-                let (lo, hi) = (x_in_max.min(x[first]), x_in_max.max(x[first]));
-                let cross = (t * x[first]).clamp(lo, hi);
-                0.5 * (x_in_max + cross)
-            } else {
-                // A rising face is hit where it stands.
-                x[first]
-            };
+        let mut slope = (n_ss >= 2).then_some(ground.s);
+        // 3. A drop: refit the two lines on the iGPR inliers of each side.
+        let pave: Vec<usize> = (0..n).filter(|&i| inl[i] && x[i] < ground.split).collect();
+        let low: Vec<usize> = (0..n).filter(|&i| inl[i] && x[i] >= ground.split).collect();
+        let mut drop = false;
+        if ground.split.is_finite()
+            && !pave.is_empty()
+            && !low.is_empty()
+            && let Some((h, dist, s)) = self.drop_geometry(x, z, &pave, &low)
+            && h >= p.step_min_m
+            && self.enough_low(low.len(), h)
+        {
+            drop = true;
             step_detected = Some(true);
             step_height_m = Some(h);
             step_distance_m = Some(dist);
+            slope = Some(s);
+        }
+        if !drop && x_in_max.is_finite() {
+            // A rise: outlying returns beyond the last pavement return, at least step_min_m
+            // above the profile (a rising face is seen, so its returns sit part-way up).
+            let up: Vec<usize> = (0..n)
+                .filter(|&i| !inl[i] && x[i] > x_in_max - 0.01 && resid[i] >= p.step_min_m)
+                .collect();
+            let n_down = (0..n)
+                .filter(|&i| !inl[i] && x[i] > x_in_max - 0.01 && resid[i] <= -p.step_min_m)
+                .count();
+            if up.len() >= p.step_min_points && up.len() > n_down {
+                let max_up = up.iter().map(|&i| resid[i]).fold(0.0, f64::max);
+                // The surface beyond is the larger residuals.
+                let big: Vec<f64> = up
+                    .iter()
+                    .filter(|&&i| resid[i] >= 0.5 * max_up)
+                    .map(|&i| resid[i])
+                    .collect();
+                let first = up
+                    .iter()
+                    .copied()
+                    .min_by(|&a, &b| x[a].total_cmp(&x[b]))
+                    .unwrap_or(up[0]);
+                step_detected = Some(true);
+                step_height_m = Some(-median(&big));
+                // A rising face is hit where it stands.
+                step_distance_m = Some(x[first]);
+            }
         }
         let features = LeddarFeatures {
             step_detected,
@@ -535,4 +598,267 @@ impl FeatureExtractor {
             features,
         })
     }
+
+    /// The ground model of a frame (see [`GroundModel`]): every split of the returns, ordered
+    /// by forward distance, into a near pavement part and a far lower part is fitted by
+    /// one-sided truncated least squares (residuals above the line capped at t_d·σn, so
+    /// spurious echoes and obstacles cost a constant; a return below the line is never
+    /// spurious — an echo is never farther than the surface — so its cost is not capped), with
+    /// priors on the slope (`pitch_sd_deg`) and on the pavement height
+    /// at the walker (`ground_tol_m`). A drop wins over the single pavement line when it lowers
+    /// the cost by `step_gain` capped residuals, is at least `step_min_m` deep and has
+    /// `step_min_points` returns on the lower line.
+    pub fn ground_model(&self, x: &[f64], z: &[f64]) -> GroundModel {
+        let p = &self.params;
+        let n = x.len().min(z.len()).min(N_CHANNELS);
+        let mut ord = [0usize; N_CHANNELS];
+        for (i, o) in ord.iter_mut().enumerate().take(n) {
+            *o = i;
+        }
+        let ord = &mut ord[..n];
+        ord.sort_by(|&a, &b| x[a].total_cmp(&x[b]));
+        let mut rank = [0usize; N_CHANNELS];
+        for (r, &i) in ord.iter().enumerate() {
+            rank[i] = r;
+        }
+        let sn2 = p.theta.sigma_n * p.theta.sigma_n;
+        let ct = p.t_d * p.theta.sigma_n;
+        let ct2 = ct * ct;
+        let lam_s = sn2 / p.pitch_sd_deg.to_radians().tan().powi(2).max(1e-18);
+        let lam_c = sn2 / (p.ground_tol_m * p.ground_tol_m);
+        let s_max = 3.0 * p.pitch_sd_deg.to_radians().tan();
+        let flat_start = huber_line(&x[..n], &z[..n], 1.345, p.theta.sigma_n);
+        // Fit with the first k returns (by x) on the pavement and the rest lower (k = n: flat).
+        let fit = |k: usize| -> Option<(f64, [f64; 3])> {
+            let right = |i: usize| rank[i] >= k;
+            let (mut c, mut s, mut h) = (flat_start.intercept, flat_start.slope, 0.0);
+            if k < n {
+                // Start: a line through the near part (slope prior as ridge, returns well
+                // above its median level left out as likely spurious), the far part's median
+                // offset below it.
+                let zl: Vec<f64> = ord[..k].iter().map(|&i| z[i]).collect();
+                let top = median(&zl) + 2.0 * ct;
+                let (mut sw, mut sx, mut sz) = (0.0f64, 0.0, 0.0);
+                for &i in &ord[..k] {
+                    if z[i] <= top {
+                        sw += 1.0;
+                        sx += x[i];
+                        sz += z[i];
+                    }
+                }
+                let (mx, mz) = (sx / sw.max(1.0), sz / sw.max(1.0));
+                let (mut sxx, mut sxz) = (lam_s, 0.0);
+                for &i in &ord[..k] {
+                    if z[i] <= top {
+                        sxx += (x[i] - mx) * (x[i] - mx);
+                        sxz += (x[i] - mx) * (z[i] - mz);
+                    }
+                }
+                s = (sxz / sxx).clamp(-s_max, s_max);
+                c = mz - s * mx;
+                let off: Vec<f64> = ord[k..].iter().map(|&i| c + s * x[i] - z[i]).collect();
+                h = median(&off);
+                if h < 0.5 * p.step_min_m {
+                    return None;
+                }
+            }
+            let mut used = [false; N_CHANNELS];
+            for _ in 0..6 {
+                let mut a = [[0.0; 3]; 3];
+                let mut b = [0.0; 3];
+                let mut changed = false;
+                let (mut nl, mut nr) = (0usize, 0usize);
+                for i in 0..n {
+                    let ri = right(i);
+                    let r = z[i] - (c + s * x[i] - if ri { h } else { 0.0 });
+                    // One-sided: a return below the ground cannot be spurious (those are
+                    // always nearer than the surface), so it always counts.
+                    let u = r <= ct;
+                    changed |= u != used[i];
+                    used[i] = u;
+                    if !u {
+                        continue;
+                    }
+                    let row = [1.0, x[i], if ri { -1.0 } else { 0.0 }];
+                    if ri {
+                        nr += 1;
+                    } else {
+                        nl += 1;
+                    }
+                    for r in 0..3 {
+                        for q in 0..3 {
+                            a[r][q] += row[r] * row[q];
+                        }
+                        b[r] += row[r] * z[i];
+                    }
+                }
+                if nl == 0 || (k < n && nr == 0) {
+                    return None;
+                }
+                if !changed {
+                    break;
+                }
+                if k == n {
+                    a[2][2] = 1.0;
+                }
+                a[0][0] += lam_c;
+                a[1][1] += lam_s;
+                [c, s, h] = solve3(a, b)?;
+            }
+            let mut cost = lam_c * c * c + lam_s * s * s;
+            let mut n_low = 0;
+            for i in 0..n {
+                let ri = right(i);
+                let r = z[i] - (c + s * x[i] - if ri { h } else { 0.0 });
+                cost += if r < 0.0 { r * r } else { (r * r).min(ct2) };
+                n_low += usize::from(ri && r.abs() <= ct);
+            }
+            if k < n && (h < p.step_min_m || !self.enough_low(n_low, h)) {
+                return None;
+            }
+            Some((cost, [c, s, h]))
+        };
+        let flat = fit(n);
+        let mut best = GroundModel {
+            c: flat.map_or(0.0, |f| f.1[0]),
+            s: flat.map_or(0.0, |f| f.1[1]),
+            h: 0.0,
+            split: f64::INFINITY,
+        };
+        let mut best_cost = flat.map_or(f64::INFINITY, |f| f.0 - p.step_gain * ct2);
+        for k in 1..n {
+            if let Some((cost, [c, s, h])) = fit(k)
+                && cost < best_cost
+            {
+                best_cost = cost;
+                best = GroundModel {
+                    c,
+                    s,
+                    h,
+                    split: x[ord[k]],
+                };
+            }
+        }
+        best
+    }
+
+    /// Whether `n_low` returns on the lower line of a drop `h` deep make a step:
+    /// `step_min_points` of them, or a single one at least `single_return_drop_m` deep (nothing
+    /// puts a real return that far below the pavement but lower ground: spurious echoes are
+    /// always above it, and range noise is ~1 cm).
+    fn enough_low(&self, n_low: usize, h: f64) -> bool {
+        let p = &self.params;
+        n_low >= p.step_min_points || (n_low >= 1 && h >= p.single_return_drop_m)
+    }
+
+    /// Height, edge distance and common slope of a drop, from the pavement returns `pave` and
+    /// the lower returns `low` (both inliers): the walker's pitch tilts the pavement and the
+    /// surface beyond alike, so they are fitted as parallel lines z = c + s·x and
+    /// z = c + s·x − h (least squares; slope prior `pitch_sd_deg` against σn). The drop is the
+    /// perpendicular offset h·cos δ, δ = atan s; the edge lies midway between the last pavement
+    /// return and where the ray to the first lower return crossed the pavement line, both
+    /// measured along the pitch-corrected ground. `None` for degenerate normal equations.
+    fn drop_geometry(
+        &self,
+        x: &[f64],
+        z: &[f64],
+        pave: &[usize],
+        low: &[usize],
+    ) -> Option<(f64, f64, f64)> {
+        let p = &self.params;
+        let sn2 = p.theta.sigma_n * p.theta.sigma_n;
+        let lam_s = sn2 / p.pitch_sd_deg.to_radians().tan().powi(2).max(1e-18);
+        let mut a = [[0.0; 3]; 3];
+        let mut b = [0.0; 3];
+        for (set, lower) in [(pave, 0.0), (low, -1.0)] {
+            for &i in set {
+                let row = [1.0, x[i], lower];
+                for r in 0..3 {
+                    for q in 0..3 {
+                        a[r][q] += row[r] * row[q];
+                    }
+                    b[r] += row[r] * z[i];
+                }
+            }
+        }
+        a[1][1] += lam_s;
+        let [c, s, h] = solve3(a, b)?;
+        let first = low.iter().copied().min_by(|&a, &b| x[a].total_cmp(&x[b]))?;
+        let (sd, cd) = s.atan().sin_cos();
+        let h0 = self.height;
+        // Forward distance along the true ground of a point given in the nominal frame.
+        let fwd = |xv: f64, zv: f64| xv * cd - (h0 - zv) * sd;
+        let x_last = pave
+            .iter()
+            .map(|&i| fwd(x[i], z[i]))
+            .fold(f64::NEG_INFINITY, f64::max);
+        let x_low = fwd(x[first], z[first]);
+        // The ray sensor → first lower return crosses the pavement line at t ∈ (0, 1].
+        let den = h0 - z[first] + s * x[first];
+        let cross = if den > 1e-9 {
+            let t = ((h0 - c) / den).clamp(0.0, 1.0);
+            fwd(t * x[first], h0 + t * (z[first] - h0))
+        } else {
+            x_low
+        };
+        let (lo, hi) = (x_last.min(x_low), x_last.max(x_low));
+        Some((h * cd, 0.5 * (x_last + cross.clamp(lo, hi)), s))
+    }
+}
+
+/// A frame's ground model in the nominal sensor frame (x forward, z above the nominal
+/// pavement, metres): the pavement z = c + s·x up to `split`, and z = c + s·x − h from `split`
+/// on (a drop; `split` = +∞ and h = 0 without one). The common slope s is the walker's pitch
+/// (plus any real slope of the ground); c is the bounce of the sensor head.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GroundModel {
+    /// Pavement height at x = 0, metres.
+    pub c: f64,
+    /// Common slope dz/dx.
+    pub s: f64,
+    /// Drop beyond `split`, metres (≥ `step_min_m` when there is one, else 0).
+    pub h: f64,
+    /// Forward distance of the first return on the lower line, metres (+∞ = no drop).
+    pub split: f64,
+}
+
+impl GroundModel {
+    /// Ground height of the model at forward distance `x`.
+    #[inline]
+    pub fn level(&self, x: f64) -> f64 {
+        self.c + self.s * x - if x >= self.split { self.h } else { 0.0 }
+    }
+}
+
+/// Solve the 3 × 3 system a·v = b by Gaussian elimination with partial pivoting; `None` when
+/// it is (numerically) singular.
+fn solve3(mut a: [[f64; 3]; 3], mut b: [f64; 3]) -> Option<[f64; 3]> {
+    let scale = a.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+    if !(scale.is_finite() && scale > 0.0) {
+        return None;
+    }
+    for col in 0..3 {
+        let piv = (col..3).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
+        if a[piv][col].abs() <= 1e-12 * scale {
+            return None;
+        }
+        a.swap(col, piv);
+        b.swap(col, piv);
+        for r in (col + 1)..3 {
+            let f = a[r][col] / a[col][col];
+            for c in col..3 {
+                a[r][c] -= f * a[col][c];
+            }
+            b[r] -= f * b[col];
+        }
+    }
+    let mut v = [0.0; 3];
+    for r in (0..3).rev() {
+        let mut s = b[r];
+        for c in (r + 1)..3 {
+            s -= a[r][c] * v[c];
+        }
+        v[r] = s / a[r][r];
+    }
+    v.iter().all(|t| t.is_finite()).then_some(v)
 }

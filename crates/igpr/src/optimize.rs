@@ -4,6 +4,16 @@
 //!
 //! Bounds are kept exactly by a smooth change of variable: ln θⱼ = loⱼ + (hiⱼ − loⱼ)·s(uⱼ) with
 //! s the logistic function, so the quasi-Newton method runs unconstrained in u.
+//!
+//! Cost: one evaluation = one Cholesky + K⁻¹ (O(n³)). argmin asks for the cost and the gradient
+//! of the same point separately (the line search, then BFGS again at the accepted point), so the
+//! last evaluation is cached and both come from one factorisation. The first BFGS step is scaled
+//! to unit length in u (an identity inverse Hessian would step by ‖∇‖, which for hundreds of
+//! points is far outside the box, where the logistic map is flat and the line search crawls), and
+//! a start stops at scikit-learn-like tolerances (gradient norm, relative cost change) instead of
+//! running to the iteration cap.
+use std::cell::{Cell, RefCell};
+
 use argmin::core::{CostFunction, Executor, Gradient, State};
 use argmin::solver::linesearch::MoreThuenteLineSearch;
 use argmin::solver::quasinewton::{BFGS, LBFGS};
@@ -39,7 +49,23 @@ pub struct OptimizeReport {
     pub failed_starts: usize,
     /// Iterations of the winning start.
     pub iterations: u64,
+    /// Log marginal likelihood + gradient evaluations over all starts (each one O(n³)).
+    pub evaluations: u64,
 }
+
+/// Stopping rules of one optimiser run (see [`crate::GpParams`] for the defaults).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Tolerances {
+    /// Iterations per start.
+    pub max_iters: u64,
+    /// Stop when the gradient's L2 norm (in the optimiser's variables) is below this.
+    pub grad: f64,
+    /// Stop when an iteration changes −lml by less than this times max(|lml(start)|, 1).
+    pub cost_rel: f64,
+}
+
+/// An evaluated point u with its cost −lml and gradient.
+type Evaluated = (Vec<f64>, f64, Vec<f64>);
 
 struct Problem<'a> {
     x: &'a [f64],
@@ -47,6 +73,10 @@ struct Problem<'a> {
     lo: [f64; 3],
     span: [f64; 3],
     max_jitter: f64,
+    /// The last evaluated point, its cost and gradient (argmin asks for both separately).
+    cache: RefCell<Option<Evaluated>>,
+    /// Evaluations done, shared by all starts.
+    evals: &'a Cell<u64>,
 }
 
 fn sigmoid(u: f64) -> f64 {
@@ -73,6 +103,12 @@ impl Problem<'_> {
             .collect()
     }
     fn eval(&self, u: &[f64]) -> std::result::Result<(f64, Vec<f64>), argmin::core::Error> {
+        if let Some((cu, c, g)) = &*self.cache.borrow()
+            && cu.as_slice() == u
+        {
+            return Ok((*c, g.clone()));
+        }
+        self.evals.set(self.evals.get() + 1);
         let theta = self.theta_of(u);
         let (lml, g) = lml_and_grad(self.x, self.y, &theta, self.max_jitter)
             .map_err(|e| argmin::core::Error::msg(e.to_string()))?;
@@ -82,7 +118,8 @@ impl Problem<'_> {
                 let s = sigmoid(u[j]);
                 -g[j] * self.span[j] * s * (1.0 - s)
             })
-            .collect();
+            .collect::<Vec<f64>>();
+        *self.cache.borrow_mut() = Some((u.to_vec(), -lml, grad.clone()));
         Ok((-lml, grad))
     }
 }
@@ -107,21 +144,20 @@ fn run_one(
     problem: Problem<'_>,
     u0: Vec<f64>,
     optimizer: Optimizer,
-    max_iters: u64,
+    tol: Tolerances,
+    first_step: f64,
+    tol_cost: f64,
 ) -> std::result::Result<(Vec<f64>, f64, u64), argmin::core::Error> {
     let ls = MoreThuenteLineSearch::new();
     let (best, cost, iters) = match optimizer {
         Optimizer::Bfgs => {
             let solver = BFGS::new(ls)
-                .with_tolerance_grad(1e-9)?
-                .with_tolerance_cost(1e-12)?;
-            let eye = vec![
-                vec![1.0, 0.0, 0.0],
-                vec![0.0, 1.0, 0.0],
-                vec![0.0, 0.0, 1.0],
-            ];
+                .with_tolerance_grad(tol.grad)?
+                .with_tolerance_cost(tol_cost)?;
+            let s = first_step;
+            let h0 = vec![vec![s, 0.0, 0.0], vec![0.0, s, 0.0], vec![0.0, 0.0, s]];
             let res = Executor::new(problem, solver)
-                .configure(|s| s.param(u0).inv_hessian(eye).max_iters(max_iters))
+                .configure(|st| st.param(u0).inv_hessian(h0).max_iters(tol.max_iters))
                 .run()?;
             let st = res.state();
             (
@@ -131,11 +167,12 @@ fn run_one(
             )
         }
         Optimizer::Lbfgs { memory } => {
+            // L-BFGS scales its own first step (γ = sᵀy / yᵀy after the first pair).
             let solver = LBFGS::new(ls, memory)
-                .with_tolerance_grad(1e-9)?
-                .with_tolerance_cost(1e-12)?;
+                .with_tolerance_grad(tol.grad)?
+                .with_tolerance_cost(tol_cost)?;
             let res = Executor::new(problem, solver)
-                .configure(|s| s.param(u0).max_iters(max_iters))
+                .configure(|st| st.param(u0).max_iters(tol.max_iters))
                 .run()?;
             let st = res.state();
             (
@@ -162,18 +199,21 @@ pub(crate) fn learn_theta(
     optimizer: Optimizer,
     restarts: usize,
     seed: u64,
-    max_iters: u64,
+    tol: Tolerances,
     max_jitter: f64,
 ) -> Result<OptimizeReport> {
     let lb = bounds.log_box();
     let lo = [lb[0].0, lb[1].0, lb[2].0];
     let span = [lb[0].1 - lb[0].0, lb[1].1 - lb[1].0, lb[2].1 - lb[2].0];
+    let evals = Cell::new(0u64);
     let make = || Problem {
         x,
         y,
         lo,
         span,
         max_jitter,
+        cache: RefCell::new(None),
+        evals: &evals,
     };
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut starts = vec![make().u_of(&start)];
@@ -187,13 +227,22 @@ pub(crate) fn learn_theta(
     for u0 in starts {
         // The start itself is a candidate, so a failed run still leaves a usable θ.
         let p = make();
-        if let Ok((c, _)) = p.eval(&u0) {
-            let t = p.theta_of(&u0);
-            if best.as_ref().is_none_or(|b| -c > b.0) {
-                best = Some((-c, t, 0));
+        let (first_step, tol_cost) = match p.eval(&u0) {
+            Ok((c, g)) => {
+                let t = p.theta_of(&u0);
+                if best.as_ref().is_none_or(|b| -c > b.0) {
+                    best = Some((-c, t, 0));
+                }
+                let gn = g.iter().map(|v| v * v).sum::<f64>().sqrt();
+                (
+                    if gn > 1.0 { 1.0 / gn } else { 1.0 },
+                    tol.cost_rel * c.abs().max(1.0),
+                )
             }
-        }
-        match run_one(make(), u0, optimizer, max_iters) {
+            Err(_) => (1.0, tol.cost_rel),
+        };
+        // The start's evaluation stays cached in `p`, so argmin's first call is free.
+        match run_one(p, u0, optimizer, tol, first_step, tol_cost) {
             Ok((u, c, it)) if c.is_finite() => {
                 let t = make().theta_of(&u);
                 if best.as_ref().is_none_or(|b| -c > b.0) {
@@ -217,7 +266,69 @@ pub(crate) fn learn_theta(
             starts: n_starts,
             failed_starts: failed,
             iterations,
+            evaluations: evals.get(),
         }),
         None => Err(Error::NotConverged { reason: last_err }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::gp::{GpParams, Theta};
+
+    fn problem(n: usize) -> (Vec<f64>, Vec<f64>) {
+        let x: Vec<f64> = (0..n).map(|i| 10.0 * i as f64 / n as f64).collect();
+        let y = x
+            .iter()
+            .enumerate()
+            .map(|(i, v)| {
+                let k = (i + 1) as f64;
+                v.sin() + 0.1 * ((12.9898 * k).sin() * 0.7 + (78.233 * k * 0.37).sin() * 0.3)
+            })
+            .collect();
+        (x, y)
+    }
+
+    #[test]
+    fn learning_converges_in_few_evaluations() -> crate::Result<()> {
+        // 4 starts used to take ~250 evaluations each (cost and gradient computed separately,
+        // an unscaled first step far outside the box, tolerances that never triggered).
+        let (x, y) = problem(150);
+        let fast = GpParams::new(Theta::new(1.0, 1.0, 0.1))
+            .learn(true)
+            .restarts(3)
+            .check()?
+            .fit(&x, &y)?;
+        let r = fast.optimisation().ok_or(crate::Error::NotConverged {
+            reason: "no report".into(),
+        })?;
+        assert_eq!(r.starts, 4);
+        assert!(r.evaluations <= 4 * 40, "{} evaluations", r.evaluations);
+        // The same optimum as a run to very tight tolerances.
+        let tight = GpParams::new(Theta::new(1.0, 1.0, 0.1))
+            .learn(true)
+            .restarts(3)
+            .tol_grad(1e-10)
+            .tol_cost(1e-15)
+            .max_iters(1000)
+            .check()?
+            .fit(&x, &y)?;
+        let (a, b) = (
+            fast.log_marginal_likelihood(),
+            tight.log_marginal_likelihood(),
+        );
+        assert!(a >= b - 1e-6 * b.abs().max(1.0), "{a} vs {b}");
+        assert!((fast.theta().length / tight.theta().length - 1.0).abs() < 1e-3);
+        Ok(())
+    }
+
+    #[test]
+    fn tolerances_are_validated() {
+        for p in [
+            GpParams::default().tol_grad(0.0),
+            GpParams::default().tol_cost(f64::NAN),
+        ] {
+            assert!(p.check().is_err());
+        }
     }
 }

@@ -45,7 +45,6 @@ fn drop_height_and_distance_are_recovered() -> R {
     let g = LeddarGeometry::default();
     let ex = extractor(&g)?;
     // Default footprint: 0.93–3.6 m ahead (channels 14°–44°).
-    // (A 5 cm drop far out is absorbed as a slope by the l = 1 m profile: see the bench.)
     for (edge, drop) in [(1.5, 0.12), (2.0, 0.15), (1.6, 0.08)] {
         let f = ex.features(&frame(&g, edge, drop, 0.006))?;
         assert_eq!(
@@ -148,4 +147,105 @@ fn bad_distances_and_geometry_are_typed_errors() {
         FeatureExtractor::new(&g, p),
         Err(Error::InvalidHyperParameter { name: "t_d", .. })
     ));
+}
+
+/// Distances for a walker pitched `pitch_deg` (nose down) with the sensor `bounce_m` above its
+/// nominal height: pavement up to `edge_m` (true forward distance), then `drop_m` lower.
+fn posed_frame(
+    g: &LeddarGeometry,
+    edge_m: f64,
+    drop_m: f64,
+    pitch_deg: f64,
+    bounce_m: f64,
+) -> LeddarDistances {
+    let mut d = [None; 16];
+    let h = g.mount_height_m + bounce_m;
+    for (c, a) in g.channel_depression_deg.iter().enumerate() {
+        let a = (a + pitch_deg).to_radians();
+        let depth = if h / a.tan() > edge_m { h + drop_m } else { h };
+        d[c] = Some((depth / a.sin()) as f32);
+    }
+    d
+}
+
+#[test]
+fn pitch_and_bounce_do_not_bias_the_drop() -> R {
+    // ±2° of pitch tilts the pavement by ±3.5 cm per metre in the sensor frame; the height is
+    // measured between two parallel lines, so it stays exact (the old profile-residual median
+    // was off by 2–4 cm here, and missed the 6 cm drop far out).
+    let g = LeddarGeometry::default();
+    let ex = extractor(&g)?;
+    for pitch in [-2.0, 2.0] {
+        for (edge, drop) in [(1.4, 0.10), (2.4, 0.06), (2.0, 0.15)] {
+            let f = ex.features(&posed_frame(&g, edge, drop, pitch, 0.015))?;
+            let tag = format!("pitch {pitch} edge {edge} drop {drop}: {f:?}");
+            assert_eq!(f.step_detected, Some(true), "{tag}");
+            let h = f.step_height_m.ok_or("height")?;
+            let dist = f.step_distance_m.ok_or("distance")?;
+            assert!((h - drop).abs() <= 0.005, "{tag}");
+            assert!((dist - edge).abs() <= 0.10, "{tag}");
+            let s = f.slope.ok_or("slope")?;
+            assert!((s - pitch.to_radians().tan()).abs() < 0.01, "{tag}");
+        }
+    }
+    Ok(())
+}
+
+#[test]
+fn echo_over_the_road_at_pavement_level_is_an_outlier() -> R {
+    // A leaf over the road at exactly the pavement height looks like pavement to a profile;
+    // beyond a lower return it can only be spurious (the curb face is hidden).
+    let g = LeddarGeometry::default();
+    let ex = extractor(&g)?;
+    let mut d = frame(&g, 1.8, 0.12, 0.004);
+    let c = 4; // 22°: flat-ground footprint 2.23 m, beyond the edge; channels 5–0 see the road
+    d[c] = Some((g.mount_height_m / g.channel_depression_deg[c].to_radians().sin()) as f32);
+    let a = ex.analyse(&d)?;
+    let fit = a.fit.as_ref().ok_or("no fit")?;
+    let k = a
+        .points
+        .iter()
+        .position(|p| p.channel == c)
+        .ok_or("point")?;
+    assert!(!fit.inliers[k], "echo at pavement level over the road kept");
+    assert_eq!(a.features.step_detected, Some(true));
+    let h = a.features.step_height_m.ok_or("height")?;
+    assert!((h - 0.12).abs() <= 0.01, "height {h}");
+    Ok(())
+}
+
+#[test]
+fn a_single_deep_return_is_a_drop_a_shallow_one_is_not() -> R {
+    // Edge at 3.3 m: only channel 0 (14°, 3.61 m) sees beyond it.
+    let g = LeddarGeometry::default();
+    let ex = extractor(&g)?;
+    let f = ex.features(&frame(&g, 3.3, 0.12, 0.004))?;
+    assert_eq!(f.step_detected, Some(true), "{f:?}");
+    assert!(f.step_height_m.is_some_and(|h| (h - 0.12).abs() <= 0.015));
+    let f = ex.features(&frame(&g, 3.3, 0.04, 0.004))?;
+    assert_eq!(f.step_detected, Some(false), "{f:?}");
+    Ok(())
+}
+
+#[test]
+fn the_test_above_the_profile_is_stricter_than_below() -> R {
+    // Spurious echoes are always nearer than the ground, i.e. above it: a return 3 cm above
+    // flat pavement is an outlier (t_d_above = 2.3), one 2.5 cm below stays on the profile.
+    let g = LeddarGeometry::default();
+    let ex = extractor(&g)?;
+    let mut d = frame(&g, 10.0, 0.0, 0.0);
+    let sin = |c: usize| g.channel_depression_deg[c].to_radians().sin();
+    d[8] = Some(((g.mount_height_m - 0.03) / sin(8)) as f32);
+    d[11] = Some(((g.mount_height_m + 0.025) / sin(11)) as f32);
+    let a = ex.analyse(&d)?;
+    let fit = a.fit.as_ref().ok_or("no fit")?;
+    let at = |c: usize| a.points.iter().position(|p| p.channel == c).ok_or("point");
+    assert!(!fit.inliers[at(8)?], "3 cm above kept: {:?}", a.residuals);
+    assert!(
+        fit.inliers[at(11)?],
+        "2.5 cm below rejected: {:?}",
+        a.residuals
+    );
+    assert_eq!(a.features.step_detected, Some(false));
+    Ok(())
 }
