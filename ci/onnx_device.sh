@@ -4,9 +4,10 @@
 #   2. simulate a tiny dataset, train a tiny model, export it (burn-onnx + our protobuf fix);
 #   3. onnx.checker(full_check) + onnxruntime logits vs tract logits (ci/onnx_check.py, in a
 #      throwaway venv);
-#   4. the tract-only binary (--no-default-features) gives the same `val` report as burn;
+#   4. `val` on the ONNX file (tract) gives the same report as on the burn weights;
 #   5. cross build for aarch64-unknown-linux-gnu (profile `device-ci`: dependencies at
-#      opt-level 1, to keep CI short) and `predict` under qemu-user, logits compared with x86_64's.
+#      opt-level 1, to keep CI short) of the device binary (--no-default-features: no burn), then
+#      `predict` under qemu-user (logits compared with x86_64's) and `val` (the same report).
 #      Installs the rustup target and Debian's cross gcc + qemu-user when they are missing.
 # Needs: python3 (venv), network for pip, rustup and apt. Uses CARGO_TARGET_DIR when set.
 set -euo pipefail
@@ -19,13 +20,12 @@ trap 'rm -rf "$work"' EXIT
 echo "== no burn in the device build"
 bash ci/no_burn.sh
 
-echo "== build (train) and device (--no-default-features) binaries"
+echo "== build the training binary"
+# (The device binary, --no-default-features, is the aarch64 one below: building it for x86_64 as
+# well would compile tract a second time, as burn's feature choices differ.)
 cargo build --locked --bin curbfuse
 cp "$target/debug/curbfuse" "$work/curbfuse-train"
-cargo build --locked --no-default-features --bin curbfuse
-cp "$target/debug/curbfuse" "$work/curbfuse-device"
 full="$work/curbfuse-train"
-dev="$work/curbfuse-device"
 
 echo "== tiny model: simulate, train, export"
 cat > "$work/tiny.toml" <<'TOML'
@@ -45,14 +45,14 @@ TOML
 (cd "$work" && "$full" export --weights runs/train/ci/weights/best --out model.onnx)
 
 echo "== onnx.checker + onnxruntime vs tract"
-(cd "$work" && "$dev" predict --model model.onnx --data data --dump dump.json >/dev/null)
+(cd "$work" && "$full" predict --model model.onnx --data data --dump dump.json >/dev/null)
 python3 -m venv "$work/venv"
 "$work/venv/bin/pip" install --quiet onnx onnxruntime numpy
 "$work/venv/bin/python" ci/onnx_check.py "$work/model.onnx" "$work/dump.json"
 
-echo "== same val report: burn weights vs the device binary on ONNX"
+echo "== same val report: burn weights vs tract on the ONNX file"
 (cd "$work" && "$full" val --model runs/train/ci/weights/best --data data --split all --json burn.json >/dev/null)
-(cd "$work" && "$dev" val --model model.onnx --data data --split all --json tract.json >/dev/null)
+(cd "$work" && "$full" val --model model.onnx --data data --split all --json tract.json >/dev/null)
 cmp "$work/burn.json" "$work/tract.json"
 echo "val reports identical"
 
@@ -84,6 +84,9 @@ echo "aarch64 build: $(( $(date +%s) - start )) s"
 arm="$target/aarch64-unknown-linux-gnu/device-ci/curbfuse"
 file "$arm" 2>/dev/null || true
 (cd "$work" && qemu-aarch64 -L /usr/aarch64-linux-gnu "$arm" predict --model model.onnx --data data --dump arm.json --json > arm_frames.json)
+(cd "$work" && qemu-aarch64 -L /usr/aarch64-linux-gnu "$arm" val --model model.onnx --data data --split all --json arm_val.json >/dev/null)
+cmp "$work/burn.json" "$work/arm_val.json"
+echo "aarch64 device binary (no burn): val report identical to burn's"
 "$work/venv/bin/python" - "$work/dump.json" "$work/arm.json" <<'PY'
 import json, sys
 a, b = (json.load(open(p))["logits"] for p in sys.argv[1:3])

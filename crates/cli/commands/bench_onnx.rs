@@ -170,7 +170,7 @@ fn print_profile(m: &mut OnnxModel) -> anyhow::Result<()> {
     }
     println!("  slowest nodes:");
     for n in nodes.iter().take(12) {
-        let detail: String = n.detail.chars().take(110).collect();
+        let detail: String = n.detail.chars().take(220).collect();
         println!(
             "    {:>8.3} ms {:>5.1} %  {} ({})  {detail}",
             n.ms,
