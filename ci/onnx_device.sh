@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Device build and ONNX interoperability, end to end on a tiny model:
+# Device build and ONNX interoperability, end to end on the main job's model:
 #   1. no burn in the device build's dependency tree (ci/no_burn.sh);
-#   2. simulate a tiny dataset, train a tiny model, export it (burn-onnx + our protobuf fix);
+#   2. simulate a small dataset, train the README main job's network (configs/quick.toml) for one
+#      epoch on it, export it (burn-onnx + our protobuf fix);
 #   3. onnx.checker(full_check) + onnxruntime logits vs tract logits (ci/onnx_check.py, in a
 #      throwaway venv);
 #   4. `val` on the ONNX file (tract) gives the same report as on the burn weights;
@@ -27,21 +28,9 @@ cargo build --locked --bin curbfuse
 cp "$target/debug/curbfuse" "$work/curbfuse-train"
 full="$work/curbfuse-train"
 
-echo "== tiny model: simulate, train, export"
-cat > "$work/tiny.toml" <<'TOML'
-[model]
-conv_channels = [8, 8, 8, 8, 8]
-ann_widths = [16, 16]
-head_widths = [32]
-
-[train]
-epochs = 2
-batch_size = 8
-threads = 2
-seed = 1
-TOML
-(cd "$work" && "$full" simulate --out data --frames 64 --seed 11 >/dev/null)
-(cd "$work" && "$full" train --config tiny.toml --data data --name ci --no-export >/dev/null)
+echo "== the main job's model (configs/quick.toml: full FusionNet), 1 epoch on 96 frames: train, export"
+(cd "$work" && "$full" simulate --out data --frames 96 --seed 11 >/dev/null)
+(cd "$work" && "$full" train --config "$root/configs/quick.toml" --data data --epochs 1 --name ci --no-export >/dev/null)
 (cd "$work" && "$full" export --weights runs/train/ci/weights/best --out model.onnx)
 
 echo "== onnx.checker + onnxruntime vs tract"
