@@ -7,7 +7,7 @@
 #      throwaway venv);
 #   4. `val` on the ONNX file (tract) gives the same report as on the burn weights;
 #   5. cross build for aarch64-unknown-linux-gnu (profile `device-ci`: dependencies at
-#      opt-level 1, to keep CI short) of the device binary (--no-default-features: no burn), then
+#      opt-level 0, to keep CI short) of the device binary (--no-default-features: no burn), then
 #      `predict` under qemu-user (logits compared with x86_64's) and `val` (the same report).
 #      Installs the rustup target and Debian's cross gcc + qemu-user when they are missing.
 # Needs: python3 (venv), network for pip, rustup and apt. Uses CARGO_TARGET_DIR when set.
@@ -32,16 +32,18 @@ echo "== the main job's model (configs/quick.toml: full FusionNet), 1 epoch on 9
 (cd "$work" && "$full" simulate --out data --frames 96 --seed 11 >/dev/null)
 (cd "$work" && "$full" train --config "$root/configs/quick.toml" --data data --epochs 1 --name ci --no-export >/dev/null)
 (cd "$work" && "$full" export --weights runs/train/ci/weights/best --out model.onnx)
+# The checks below run on a separate 32-frame set (the aarch64 ones under emulation).
+(cd "$work" && "$full" simulate --out check --frames 32 --seed 12 >/dev/null)
 
 echo "== onnx.checker + onnxruntime vs tract"
-(cd "$work" && "$full" predict --model model.onnx --data data --dump dump.json >/dev/null)
+(cd "$work" && "$full" predict --model model.onnx --data check --dump dump.json >/dev/null)
 python3 -m venv "$work/venv"
 "$work/venv/bin/pip" install --quiet onnx onnxruntime numpy
 "$work/venv/bin/python" ci/onnx_check.py "$work/model.onnx" "$work/dump.json"
 
 echo "== same val report: burn weights vs tract on the ONNX file"
-(cd "$work" && "$full" val --model runs/train/ci/weights/best --data data --split all --json burn.json >/dev/null)
-(cd "$work" && "$full" val --model model.onnx --data data --split all --json tract.json >/dev/null)
+(cd "$work" && "$full" val --model runs/train/ci/weights/best --data check --split all --json burn.json >/dev/null)
+(cd "$work" && "$full" val --model model.onnx --data check --split all --json tract.json >/dev/null)
 cmp "$work/burn.json" "$work/tract.json"
 echo "val reports identical"
 
@@ -72,8 +74,8 @@ cargo build --locked --no-default-features --bin curbfuse --target aarch64-unkno
 echo "aarch64 build: $(( $(date +%s) - start )) s"
 arm="$target/aarch64-unknown-linux-gnu/device-ci/curbfuse"
 file "$arm" 2>/dev/null || true
-(cd "$work" && qemu-aarch64 -L /usr/aarch64-linux-gnu "$arm" predict --model model.onnx --data data --dump arm.json --json > arm_frames.json)
-(cd "$work" && qemu-aarch64 -L /usr/aarch64-linux-gnu "$arm" val --model model.onnx --data data --split all --json arm_val.json >/dev/null)
+(cd "$work" && qemu-aarch64 -L /usr/aarch64-linux-gnu "$arm" predict --model model.onnx --data check --dump arm.json --json > arm_frames.json)
+(cd "$work" && qemu-aarch64 -L /usr/aarch64-linux-gnu "$arm" val --model model.onnx --data check --split all --json arm_val.json >/dev/null)
 cmp "$work/burn.json" "$work/arm_val.json"
 echo "aarch64 device binary (no burn): val report identical to burn's"
 "$work/venv/bin/python" - "$work/dump.json" "$work/arm.json" <<'PY'
