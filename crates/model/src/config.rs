@@ -477,6 +477,29 @@ pub fn diff(a: &TrainConfig, b: &TrainConfig) -> Vec<String> {
 mod tests {
     use super::*;
 
+    #[test]
+    fn shipped_configs_load_and_check() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+        let mut seen = 0;
+        for e in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
+            let p = e.path();
+            if p.extension().is_some_and(|x| x == "toml")
+                && p.file_name() != Some("sim.toml".as_ref())
+            {
+                let c = TrainConfig::load(&p);
+                assert!(c.is_ok(), "{}: {:?}", p.display(), c.err());
+                seen += 1;
+            }
+        }
+        assert!(seen >= 3, "default, quick and paper configs");
+        let d = TrainConfig::load(&dir.join("default.toml"));
+        assert_eq!(
+            d.ok().map(|c| c.augment),
+            Some(curb_data::AugmentConfig::default()),
+            "default.toml spells out the augmentation defaults"
+        );
+    }
+
     fn key_of(r: Result<TrainConfig>) -> String {
         match r {
             Err(Error::Config { key, message }) => format!("{key} | {message}"),
