@@ -242,29 +242,47 @@ impl Prepared {
         }
     }
 
-    /// Assemble a batch of `idx` (sample indices) into `out` through curb-data's loader. With
-    /// `train_epoch`, camera frames get that epoch's augmentation draw (when configured); without,
-    /// they are used as cached (validation).
-    pub fn fill(&self, idx: &[usize], train_epoch: Option<usize>, out: &mut Batch) -> Result<()> {
+    /// The batches of one pass through curb-data's loader, checked once for the whole pass.
+    /// With `train_epoch`, camera frames get that epoch's augmentation draw (when configured);
+    /// without, they are used as cached (validation).
+    pub fn batches(&self, train_epoch: Option<usize>) -> Result<Batches<'_>> {
         let inputs = Inputs {
             camera: self.has_camera(),
             leddar: self.has_leddar(),
         };
-        let augment = train_epoch.and(self.augment);
         let loader = Loader::new(
             &self.ds,
             &self.samples,
             self.cache.as_ref(),
             self.preprocess,
-            augment,
+            train_epoch.and(self.augment),
             inputs,
             self.seed,
         )?;
-        loader.batch_into(idx, train_epoch.unwrap_or(0) as u64, out)?;
-        if !inputs.camera {
+        Ok(Batches {
+            loader,
+            inputs,
+            epoch: train_epoch.unwrap_or(0) as u64,
+        })
+    }
+}
+
+/// The batches of one pass (a training epoch or an evaluation); see [`Prepared::batches`].
+#[derive(Debug)]
+pub struct Batches<'a> {
+    loader: Loader<'a>,
+    inputs: Inputs,
+    epoch: u64,
+}
+
+impl Batches<'_> {
+    /// Assemble the batch of `idx` (sample indices) into `out`, reusing its buffers.
+    pub fn fill(&self, idx: &[usize], out: &mut Batch) -> Result<()> {
+        self.loader.batch_into(idx, self.epoch, out)?;
+        if !self.inputs.camera {
             out.images.clear();
         }
-        if !inputs.leddar {
+        if !self.inputs.leddar {
             out.leddar.clear();
         }
         Ok(())

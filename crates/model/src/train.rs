@@ -272,8 +272,9 @@ pub fn predict(
 ) -> Result<Vec<[f32; 2]>> {
     let mut out = Vec::with_capacity(idx.len());
     let mut b = Batch::default();
+    let batches = data.batches(None)?;
     for chunk in idx.chunks(VAL_CHUNK) {
-        data.fill(chunk, None, &mut b)?;
+        batches.fill(chunk, &mut b)?;
         let (img, led, _) = batch_tensors(&b, device);
         let v = to_vec_f32(model.forward(img, led))?;
         out.extend(v.chunks_exact(2).map(|c| [c[0], c[1]]));
@@ -448,9 +449,10 @@ pub fn train(
         obs.epoch_start(epoch + 1, epochs, steps);
         let (mut loss_sum, mut correct, mut seen) = (0.0f64, 0usize, 0usize);
         let mut lr = 0.0;
+        let batches = data.batches(Some(epoch))?;
         for (k, chunk) in order.chunks(bs).take(steps).enumerate() {
             lr = cfg.lr_at(epoch, progress.step, spe);
-            data.fill(chunk, Some(epoch), &mut batch)?;
+            batches.fill(chunk, &mut batch)?;
             let (m, loss, ok) = train_step(model, &mut optim, &batch, lr, &device)?;
             model = m;
             if !loss.is_finite() {

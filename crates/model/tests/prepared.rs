@@ -13,7 +13,7 @@ fn dataset(dir: &Path) {
 
 fn fill(p: &Prepared, idx: &[usize], epoch: Option<usize>) -> Batch {
     let mut b = Batch::default();
-    p.fill(idx, epoch, &mut b).unwrap();
+    p.batches(epoch).unwrap().fill(idx, &mut b).unwrap();
     b
 }
 
