@@ -73,6 +73,11 @@ impl AugmentConfig {
 
     /// Check every field against its range (`Err` names the field).
     pub fn check(&self) -> std::result::Result<(), String> {
+        self.check_field().map_err(|(key, m)| format!("{key} {m}"))
+    }
+
+    /// [`AugmentConfig::check`] with the key (`augment.<field>`) and the message apart.
+    pub fn check_field(&self) -> std::result::Result<(), (String, String)> {
         let ranges = [
             ("rotation_deg", self.rotation_deg, 0.0, 180.0),
             ("shift_frac", self.shift_frac, 0.0, 0.5),
@@ -85,7 +90,10 @@ impl AugmentConfig {
         ];
         for (name, v, lo, hi) in ranges {
             if !(v.is_finite() && v >= lo && v <= hi) {
-                return Err(format!("augment.{name} must be in [{lo}, {hi}], got {v}"));
+                return Err((
+                    format!("augment.{name}"),
+                    format!("must be in [{lo}, {hi}], got {v}"),
+                ));
             }
         }
         Ok(())

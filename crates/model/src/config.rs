@@ -375,9 +375,8 @@ impl TrainConfig {
             .leddar
             .check()
             .map_err(|m| cfg_err("preprocess.leddar", m))?;
-        if let Err(m) = self.augment.check() {
-            let key = m.split_whitespace().next().unwrap_or("augment").to_string();
-            return Err(cfg_err(&key, m[key.len()..].trim()));
+        if let Err((key, m)) = self.augment.check_field() {
+            return Err(cfg_err(&key, m));
         }
         if !self.curriculum.is_empty() {
             for (i, s) in self.curriculum.iter().enumerate() {
@@ -542,6 +541,14 @@ mod tests {
             "f.toml",
         ));
         assert!(k.starts_with("model.ann_widths"), "{k}");
+        let k = key_of(TrainConfig::from_toml_str(
+            "[augment]\nrotation_deg = 200.0\n",
+            "f.toml",
+        ));
+        assert_eq!(
+            k, "augment.rotation_deg | must be in [0, 180], got 200",
+            "{k}"
+        );
     }
 
     #[test]
