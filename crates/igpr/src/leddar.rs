@@ -624,7 +624,7 @@ impl FeatureExtractor {
         let sn2 = p.theta.sigma_n * p.theta.sigma_n;
         let ct = p.t_d * p.theta.sigma_n;
         let ct2 = ct * ct;
-        let lam_s = sn2 / p.pitch_sd_deg.to_radians().tan().powi(2).max(1e-18);
+        let lam_s = self.slope_ridge();
         let lam_c = sn2 / (p.ground_tol_m * p.ground_tol_m);
         let s_max = 3.0 * p.pitch_sd_deg.to_radians().tan();
         let flat_start = huber_line(&x[..n], &z[..n], 1.345, p.theta.sigma_n);
@@ -685,12 +685,7 @@ impl FeatureExtractor {
                     } else {
                         nl += 1;
                     }
-                    for r in 0..3 {
-                        for q in 0..3 {
-                            a[r][q] += row[r] * row[q];
-                        }
-                        b[r] += row[r] * z[i];
-                    }
+                    add_normal_row(&mut a, &mut b, row, z[i]);
                 }
                 if nl == 0 || (k < n && nr == 0) {
                     return None;
@@ -742,6 +737,14 @@ impl FeatureExtractor {
         best
     }
 
+    /// The ridge on the ground-model slope: the pitch prior `pitch_sd_deg` against σn,
+    /// σn² / tan²(pitch_sd).
+    fn slope_ridge(&self) -> f64 {
+        let p = &self.params;
+        let sn2 = p.theta.sigma_n * p.theta.sigma_n;
+        sn2 / p.pitch_sd_deg.to_radians().tan().powi(2).max(1e-18)
+    }
+
     /// Whether `n_low` returns on the lower line of a drop `h` deep make a step:
     /// `step_min_points` of them, or a single one at least `single_return_drop_m` deep (nothing
     /// puts a real return that far below the pavement but lower ground: spurious echoes are
@@ -765,20 +768,12 @@ impl FeatureExtractor {
         pave: &[usize],
         low: &[usize],
     ) -> Option<(f64, f64, f64)> {
-        let p = &self.params;
-        let sn2 = p.theta.sigma_n * p.theta.sigma_n;
-        let lam_s = sn2 / p.pitch_sd_deg.to_radians().tan().powi(2).max(1e-18);
+        let lam_s = self.slope_ridge();
         let mut a = [[0.0; 3]; 3];
         let mut b = [0.0; 3];
         for (set, lower) in [(pave, 0.0), (low, -1.0)] {
             for &i in set {
-                let row = [1.0, x[i], lower];
-                for r in 0..3 {
-                    for q in 0..3 {
-                        a[r][q] += row[r] * row[q];
-                    }
-                    b[r] += row[r] * z[i];
-                }
+                add_normal_row(&mut a, &mut b, [1.0, x[i], lower], z[i]);
             }
         }
         a[1][1] += lam_s;
@@ -827,6 +822,16 @@ impl GroundModel {
     #[inline]
     pub fn level(&self, x: f64) -> f64 {
         self.c + self.s * x - if x >= self.split { self.h } else { 0.0 }
+    }
+}
+
+/// Add one least-squares row (`row`·v ≈ `z`) to the normal equations `a`·v = `b`.
+fn add_normal_row(a: &mut [[f64; 3]; 3], b: &mut [f64; 3], row: [f64; 3], z: f64) {
+    for r in 0..3 {
+        for q in 0..3 {
+            a[r][q] += row[r] * row[q];
+        }
+        b[r] += row[r] * z;
     }
 }
 
