@@ -22,8 +22,8 @@ pub struct InferOptions {
     /// default).
     pub threads: usize,
     /// Specialize a graph whose batch axis is symbolic to this many frames before optimizing
-    /// (None = keep it symbolic). tract picks its kernels and buffer layout for concrete shapes
-    /// only, so a plan made for batch 1 runs single frames much faster than a symbolic one;
+    /// (None = keep it symbolic). tract plans buffers and kernels for concrete shapes, so a plan
+    /// made for batch 1 runs single frames somewhat faster (5–10 % measured on FusionNet);
     /// batches of another size are still accepted (run in chunks, zero-padded).
     pub batch: Option<usize>,
 }
@@ -297,7 +297,7 @@ impl OnnxModel {
         let model = onnx
             .model_for_proto_model(&proto)
             .map_err(|e| onnx_err(path, e))?;
-        let typed = model.into_typed().map_err(|e| onnx_err(path, e))?;
+        let mut typed = model.into_typed().map_err(|e| onnx_err(path, e))?;
         let mut inputs = Vec::new();
         let mut fixed = None;
         for (ix, name) in expected.iter().enumerate() {
@@ -319,7 +319,6 @@ impl OnnxModel {
         let out = typed.output_fact(0).map_err(|e| onnx_err(path, e))?;
         check_fact(path, "output `logits`", out, &[2])?;
 
-        let mut typed = typed;
         if let (None, Some(n)) = (fixed, opts.batch.filter(|&n| n >= 1)) {
             let fact = typed.input_fact(0).map_err(|e| onnx_err(path, e))?;
             if let Some(TDim::Sym(sym)) = fact.shape.iter().next().cloned() {
