@@ -4,6 +4,13 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use curbfuse_cli::commands;
 
+/// Training allocates and frees tensors of tens of MiB every step; glibc's malloc returns them
+/// to the kernel each time (mmap/munmap and page faults took a quarter of a step's time), while
+/// mimalloc keeps them for reuse. Device builds (no `train`) keep the system allocator.
+#[cfg(feature = "train")]
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// Curb detection for a pedestrian walker (camera + Leddar M16).
 #[derive(Debug, Parser)]
 #[command(name = "curbfuse", version, about)]
