@@ -159,6 +159,56 @@ fn tiny_model_trains_and_loss_falls() {
 }
 
 #[test]
+fn without_data_the_builtin_default_is_simulated_at_the_configured_frame_interval() {
+    let tmp = tempdir();
+    let cfg = tmp.path().join("sparse.toml");
+    write(
+        &cfg,
+        &format!("{TINY}\n[data]\nframes = 40\nsim_frame_interval_ms = 500\n"),
+    );
+    let c = cfg.display().to_string();
+    let args = [
+        "train",
+        "--config",
+        &c,
+        "--epochs",
+        "1",
+        "--name",
+        "s",
+        "--no-export",
+    ];
+    let stderr = |o: std::process::Output| {
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let first = stderr(curbfuse(tmp.path(), &args));
+    assert!(first.contains("simulating"), "{first}");
+    let ds = tmp.path().join("runs/datasets/default-40-0-500ms");
+    let sim = read(&ds.join("simulate.toml"));
+    assert!(sim.contains("frame_interval_ms = 500"), "{sim}");
+    // Frames are 500 ms apart within a walk.
+    let cam = read(&ds.join("camera.csv"));
+    let header: Vec<&str> = cam.lines().next().unwrap_or("").split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name);
+    let (Some(ts), Some(sess)) = (col("timestamp_ms"), col("session")) else {
+        panic!("camera.csv lacks timestamp_ms/session: {header:?}")
+    };
+    let rows: Vec<Vec<&str>> = cam
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    let gap = rows
+        .windows(2)
+        .find(|w| w[0][sess] == w[1][sess])
+        .map(|w| w[1][ts].parse::<i64>().unwrap_or(0) - w[0][ts].parse::<i64>().unwrap_or(0));
+    assert_eq!(gap, Some(500), "{cam}");
+    // The run reuses the dataset the second time.
+    let again = stderr(curbfuse(tmp.path(), &args));
+    assert!(!again.contains("simulating"), "{again}");
+}
+
+#[test]
 fn resume_after_a_kill_reproduces_the_uninterrupted_run() {
     let tmp = tempdir();
     let (data, _) = setup(tmp.path(), 48);

@@ -1,7 +1,8 @@
 //! `curbfuse train`: train FusionNet (or one branch) from a TOML config into `runs/train/<name>/`.
 //!
 //! Without `--data` (and no `data.dir` in the config) the built-in simulated dataset is made
-//! once under `runs/datasets/default-<frames>-<seed>/` and reused.
+//! once under `runs/datasets/default-<frames>-<seed>/` (`…-<interval>ms/` when
+//! `data.sim_frame_interval_ms` is not the simulator's 100 ms) and reused.
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
@@ -102,26 +103,32 @@ pub fn dataset_dir(cfg: &TrainConfig) -> anyhow::Result<PathBuf> {
     }
     let frames = cfg.data.frames as u64;
     let seed = cfg.data.sim_seed;
-    let dir = PathBuf::from("runs")
-        .join("datasets")
-        .join(format!("default-{frames}-{seed}"));
+    let interval = cfg.data.sim_frame_interval_ms;
+    // The 10 Hz default keeps its original name, so existing caches stay valid.
+    let name = if interval == curb_sim::SimConfig::default().frame_interval_ms {
+        format!("default-{frames}-{seed}")
+    } else {
+        format!("default-{frames}-{seed}-{interval}ms")
+    };
+    let dir = PathBuf::from("runs").join("datasets").join(&name);
     if dir.join("dataset.toml").is_file() {
         return Ok(dir);
     }
     let parent = dir.parent().unwrap_or(Path::new("."));
     std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
     // Simulate into a temp dir and rename: an interrupted simulation never looks complete.
-    let tmp = parent.join(format!(
-        ".default-{frames}-{seed}.tmp-{}",
-        std::process::id()
-    ));
+    let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
     eprintln!(
-        "simulating the built-in default dataset ({frames} frames, seed {seed}) into {}",
+        "simulating the built-in default dataset ({frames} frames, seed {seed}, one frame every \
+         {interval} ms) into {}",
         dir.display()
     );
     let mut bar = Progress::new("simulate", frames);
-    let sim_cfg = curb_sim::SimConfig::default();
+    let sim_cfg = curb_sim::SimConfig {
+        frame_interval_ms: interval,
+        ..curb_sim::SimConfig::default()
+    };
     let res = curb_sim::simulate(&sim_cfg, &tmp, frames, seed, &mut |done| bar.set(done, ""));
     bar.finish();
     if let Err(e) = res {

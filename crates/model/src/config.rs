@@ -6,6 +6,7 @@
 //! | `data.dir` | "" | walker-dataset v1 directory; empty = the built-in simulated default | |
 //! | `data.frames` | 2000 | frames of the simulated default | 20..=1000000 |
 //! | `data.sim_seed` | 0 | seed of the simulated default | |
+//! | `data.sim_frame_interval_ms` | 100 | time between the simulated default's frames: 100 keeps every frame of a 10 Hz walk, 500 every fifth (more scenes per frame) | 1..=10000 |
 //! | `data.pairing` | auto | `auto`, `synchronized`, `by-label`, `camera-only`, `leddar-only` | |
 //! | `data.tolerance_ms` | 50 | synchronized pairing tolerance, ms | 0..=10000 |
 //! | `data.val_fraction` | 0.3 | share of sessions (frames) in val when no `split` column | 0.01..=0.9 |
@@ -61,6 +62,10 @@ pub struct DataSection {
     pub frames: usize,
     /// Seed of the simulated default dataset.
     pub sim_seed: u64,
+    /// Time between consecutive frames of the simulated default's walks, milliseconds (the
+    /// simulator's `frame_interval_ms`). Walks are as long in metres whatever the interval, so a
+    /// longer interval spreads the same number of frames over more scenes.
+    pub sim_frame_interval_ms: u32,
     /// Pairing of camera and Leddar frames.
     pub pairing: PairingChoice,
     /// Synchronized pairing tolerance, milliseconds.
@@ -75,6 +80,7 @@ impl Default for DataSection {
             dir: String::new(),
             frames: 2000,
             sim_seed: 0,
+            sim_frame_interval_ms: 100,
             pairing: PairingChoice::Auto,
             tolerance_ms: 50,
             val_fraction: 0.3,
@@ -300,6 +306,12 @@ impl TrainConfig {
             return Err(cfg_err(
                 "data.frames",
                 format!("must be in 20..=1000000, got {}", d.frames),
+            ));
+        }
+        if !(1..=10_000).contains(&d.sim_frame_interval_ms) {
+            return Err(cfg_err(
+                "data.sim_frame_interval_ms",
+                format!("must be in 1..=10000, got {}", d.sim_frame_interval_ms),
             ));
         }
         if !(0..=10_000).contains(&d.tolerance_ms) {
@@ -531,6 +543,11 @@ mod tests {
             "f.toml",
         ));
         assert!(k.starts_with("train.batch_size"), "{k}");
+        let k = key_of(TrainConfig::from_toml_str(
+            "[data]\nsim_frame_interval_ms = 0\n",
+            "f.toml",
+        ));
+        assert!(k.starts_with("data.sim_frame_interval_ms"), "{k}");
         let k = key_of(TrainConfig::from_toml_str(
             "[model]\nbranches = \"radar\"\n",
             "f.toml",
