@@ -1,6 +1,6 @@
 //! Leddar curb features on synthetic frames with a known step and injected spurious returns.
 use curb_data::{LeddarDistances, LeddarGeometry};
-use curb_igpr::leddar::FeatureStatus;
+use curb_igpr::leddar::{FeatureStatus, LeddarAnalysis};
 use curb_igpr::{Error, FeatureExtractor, LeddarParams};
 
 type R = Result<(), Box<dyn std::error::Error>>;
@@ -25,6 +25,31 @@ fn frame(g: &LeddarGeometry, edge_m: f64, drop_m: f64, noise_m: f64) -> LeddarDi
 
 fn extractor(g: &LeddarGeometry) -> Result<FeatureExtractor, Error> {
     FeatureExtractor::new(g, LeddarParams::default())
+}
+
+/// Analyse `d` and assert that every channel in `outliers` has a point that the fit rejects and
+/// that a step `drop_m` high is found (height within `tol_m`); the analysis, for more checks.
+fn outliers_and_step(
+    ex: &FeatureExtractor,
+    d: &LeddarDistances,
+    outliers: &[usize],
+    drop_m: f64,
+    tol_m: f64,
+) -> Result<LeddarAnalysis, Box<dyn std::error::Error>> {
+    let a = ex.analyse(d)?;
+    let fit = a.fit.as_ref().ok_or("no fit")?;
+    for &c in outliers {
+        let k = a
+            .points
+            .iter()
+            .position(|p| p.channel == c)
+            .ok_or("no point for an outlier channel")?;
+        assert!(!fit.inliers[k], "outlier channel {c} kept");
+    }
+    assert_eq!(a.features.step_detected, Some(true));
+    let h = a.features.step_height_m.ok_or("height")?;
+    assert!((h - drop_m).abs() <= tol_m, "height {h} vs {drop_m}");
+    Ok(a)
 }
 
 #[test]
@@ -74,17 +99,9 @@ fn spurious_returns_are_outliers() -> R {
     for &(c, k) in &spur {
         d[c] = d[c].map(|v| v * k);
     }
-    let a = ex.analyse(&d)?;
-    let fit = a.fit.as_ref().ok_or("no fit")?;
-    for (k, p) in a.points.iter().enumerate() {
-        if spur.iter().any(|s| s.0 == p.channel) {
-            assert!(!fit.inliers[k], "spurious channel {} kept", p.channel);
-        }
-    }
+    let channels: Vec<usize> = spur.iter().map(|s| s.0).collect();
+    let a = outliers_and_step(&ex, &d, &channels, 0.12, 0.015)?;
     assert!(a.features.n_above.is_some_and(|n| n >= 3));
-    assert_eq!(a.features.step_detected, Some(true));
-    let h = a.features.step_height_m.ok_or("height")?;
-    assert!((h - 0.12).abs() <= 0.015, "height {h}");
     Ok(())
 }
 
@@ -200,17 +217,7 @@ fn echo_over_the_road_at_pavement_level_is_an_outlier() -> R {
     let mut d = frame(&g, 1.8, 0.12, 0.004);
     let c = 4; // 22°: flat-ground footprint 2.23 m, beyond the edge; channels 5–0 see the road
     d[c] = Some((g.mount_height_m / g.channel_depression_deg[c].to_radians().sin()) as f32);
-    let a = ex.analyse(&d)?;
-    let fit = a.fit.as_ref().ok_or("no fit")?;
-    let k = a
-        .points
-        .iter()
-        .position(|p| p.channel == c)
-        .ok_or("point")?;
-    assert!(!fit.inliers[k], "echo at pavement level over the road kept");
-    assert_eq!(a.features.step_detected, Some(true));
-    let h = a.features.step_height_m.ok_or("height")?;
-    assert!((h - 0.12).abs() <= 0.01, "height {h}");
+    outliers_and_step(&ex, &d, &[c], 0.12, 0.01)?;
     Ok(())
 }
 
