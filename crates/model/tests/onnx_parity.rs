@@ -40,7 +40,7 @@ fn structured(seed: u64) -> GrayFrame {
     )
 }
 
-fn burn_logits(net: &FusionNet, b: &Batch, br: curb_infer::Branches) -> Vec<[f32; 2]> {
+fn burn_logits(net: &FusionNet, b: &Batch, br: Branches) -> Vec<[f32; 2]> {
     let device = curb_model::default_device();
     let n = b.len();
     let img = br.uses_camera().then(|| {
@@ -78,8 +78,7 @@ fn check(branches: Branches, batchnorm: bool, seed: u64) -> R<f32> {
         .with_batchnorm(batchnorm)
         .init(&device)
         .valid();
-    let io = branches;
-    let meta = curb_infer::ModelMeta::new("test", Preprocess::default(), io, "parity");
+    let meta = curb_infer::ModelMeta::new("test", Preprocess::default(), branches, "parity");
     // Exporting traces the module on burn's capture device, which leaves BatchNorm's running
     // statistics there: compute every burn reference before exporting.
     let pre = Preprocess::default();
@@ -91,7 +90,7 @@ fn check(branches: Branches, batchnorm: bool, seed: u64) -> R<f32> {
     for _ in 0..6 {
         let img: Vec<f32> = (0..IMAGE_PIXELS).map(|_| rng.next() * 2.0 - 1.0).collect();
         let led: Vec<f32> = (0..N_CHANNELS).map(|_| rng.next() * 4.0 - 1.0).collect();
-        random.push_normalized(io, Some(img.as_slice()), Some(led.as_slice()))?;
+        random.push_normalized(branches, Some(img.as_slice()), Some(led.as_slice()))?;
     }
     let mut real = Batch::new();
     for s in 0..5 {
@@ -101,9 +100,12 @@ fn check(branches: Branches, batchnorm: bool, seed: u64) -> R<f32> {
                 *v = Some(0.8 + 0.15 * i as f32 + 0.3 * rng.next());
             }
         }
-        real.push(io, &pre, Some(&structured(s as u64 + seed)), Some(&d))?;
+        real.push(branches, &pre, Some(&structured(s as u64 + seed)), Some(&d))?;
     }
-    let wants = [burn_logits(&net, &random, io), burn_logits(&net, &real, io)];
+    let wants = [
+        burn_logits(&net, &random, branches),
+        burn_logits(&net, &real, branches),
+    ];
     let ex = export_onnx(&net, &meta, &device)?;
     let dir = tempfile::tempdir()?;
     let path = dir.path().join("m.onnx");
@@ -136,7 +138,7 @@ fn check(branches: Branches, batchnorm: bool, seed: u64) -> R<f32> {
                     batch.image().get(i * IMAGE_PIXELS..(i + 1) * IMAGE_PIXELS),
                     batch.leddar().get(i * N_CHANNELS..(i + 1) * N_CHANNELS),
                 );
-                one.push_normalized(io, im, le)?;
+                one.push_normalized(branches, im, le)?;
                 let g1 = model.run(&one)?;
                 worst = worst.max(max_diff(&g1, &want[i..i + 1]));
             }
