@@ -2,6 +2,7 @@
 //!
 //! - [`model`]: [`FusionNetConfig`] → [`FusionNet`] (`fusion`, `camera`, `leddar` branches).
 //! - [`checkpoint`]: one-file checkpoints (`weights/last.ckpt`, `weights/best.ckpt`), atomic.
+//! - [`conv`]: fused conv + bias + ReLU with a hand-written backward on burn-flex.
 //! - [`config`]: [`TrainConfig`], the TOML training config (defaults, unknown keys refused).
 //! - [`data`]: dataset → samples → batches through curb-data.
 //! - [`train`]: the training loop and the run directory.
@@ -14,6 +15,7 @@
 pub mod bench;
 pub mod checkpoint;
 pub mod config;
+pub mod conv;
 pub mod data;
 pub mod error;
 pub mod export;

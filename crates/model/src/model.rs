@@ -191,7 +191,7 @@ impl CameraBranch {
     pub fn forward(&self, image: Tensor<4>) -> Tensor<2> {
         let mut x = image;
         for (i, conv) in self.convs.iter().enumerate() {
-            x = relu(conv.forward(x));
+            x = crate::conv::conv_relu(conv, x);
             if let Some(bn) = self.norms.get(i) {
                 x = bn.forward(x);
             }
