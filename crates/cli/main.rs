@@ -11,6 +11,26 @@ use curbfuse_cli::commands;
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
+/// Keep freed memory committed for reuse: never purge it (`purge_delay = -1`) and commit arenas
+/// eagerly. With mimalloc's defaults the kernel still zeroed fresh pages for a sixth of a training
+/// step; `curbfuse bench train --batchnorm` went from 75 to 96 images/s. The environment
+/// variables `MIMALLOC_PURGE_DELAY` and `MIMALLOC_ARENA_EAGER_COMMIT` still override these
+/// defaults.
+#[cfg(feature = "train")]
+#[allow(unsafe_code)]
+fn tune_allocator() {
+    // Numbers of `mi_option_e` in mimalloc v3's mimalloc.h (libmimalloc-sys 0.1.49, pinned by
+    // Cargo.lock): arena_eager_commit = 4, purge_delay = 15.
+    const ARENA_EAGER_COMMIT: libmimalloc_sys::mi_option_t = 4;
+    const PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
+    // SAFETY: `mi_option_set_default` only stores an integer in mimalloc's option table. It is not
+    // thread safe, and this runs first in `main`, before any other thread exists.
+    unsafe {
+        libmimalloc_sys::mi_option_set_default(ARENA_EAGER_COMMIT, 1);
+        libmimalloc_sys::mi_option_set_default(PURGE_DELAY, -1);
+    }
+}
+
 /// Curb detection for a pedestrian walker (camera + Leddar M16).
 #[derive(Debug, Parser)]
 #[command(name = "curbfuse", version, about)]
@@ -46,6 +66,8 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    #[cfg(feature = "train")]
+    tune_allocator();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Simulate(a) => commands::simulate::run(a),

@@ -87,32 +87,63 @@ impl ConvGeom {
     }
 }
 
-/// im2col of one image: `x` is `[C_in, H, W]`, `col` becomes `[C_in·k·k, Ho·Wo]` (row
-/// `(c·k + ky)·k + kx`, zero where the kernel reads padding).
-fn im2col(g: &ConvGeom, x: &[f32], col: &mut [f32]) {
-    let (ho, wo, n) = (g.ho(), g.wo(), g.cols());
+/// Phase planes of one image: `planes[((c·s + q)·H + y)·pw + j] = x[c, y, s·j + q]` for the
+/// `s = stride` column phases `q`, `pw = ⌈W / s⌉` (entries past the row end stay zero). Every
+/// im2col row segment is then one contiguous copy from a plane, whatever the stride.
+fn split_phases(g: &ConvGeom, x: &[f32], planes: &mut [f32]) {
+    let (s, pw) = (g.stride, g.w.div_ceil(g.stride));
     for c in 0..g.c_in {
-        let xc = &x[c * g.h * g.w..(c + 1) * g.h * g.w];
+        for y in 0..g.h {
+            let xr = &x[(c * g.h + y) * g.w..][..g.w];
+            for q in 0..s {
+                let pr = &mut planes[((c * s + q) * g.h + y) * pw..][..pw];
+                let mut j = 0;
+                for v in xr.iter().skip(q).step_by(s) {
+                    pr[j] = *v;
+                    j += 1;
+                }
+                pr[j..].fill(0.0);
+            }
+        }
+    }
+}
+
+/// Length of the phase-plane buffer of one image.
+fn planes_len(g: &ConvGeom) -> usize {
+    g.c_in * g.stride * g.h * g.w.div_ceil(g.stride)
+}
+
+/// Column phase `q` and plane offset `a` of kernel column `kx`: input column
+/// `s·ox + kx − pad = s·(ox + a) + q`.
+fn phase(g: &ConvGeom, kx: usize) -> (usize, isize) {
+    let d = kx as isize - g.pad as isize;
+    let s = g.stride as isize;
+    (d.rem_euclid(s) as usize, d.div_euclid(s))
+}
+
+/// im2col of one image from its phase planes ([`split_phases`]): `col` becomes
+/// `[C_in·k·k, Ho·Wo]` (row `(c·k + ky)·k + kx`, zero where the kernel reads padding).
+fn im2col(g: &ConvGeom, planes: &[f32], col: &mut [f32]) {
+    let (ho, wo, n) = (g.ho(), g.wo(), g.cols());
+    let (s, pw) = (g.stride, g.w.div_ceil(g.stride));
+    for c in 0..g.c_in {
         for ky in 0..g.k {
             let (oy0, oy1) = g.valid(ky, g.h, ho);
             for kx in 0..g.k {
                 let (ox0, ox1) = g.valid(kx, g.w, wo);
+                let (q, a) = phase(g, kx);
                 let row = &mut col[((c * g.k + ky) * g.k + kx) * n..][..n];
                 row[..oy0 * wo].fill(0.0);
                 row[oy1 * wo..].fill(0.0);
                 for oy in oy0..oy1 {
-                    let iy = oy * g.stride + ky - g.pad;
-                    let xr = &xc[iy * g.w..(iy + 1) * g.w];
+                    let iy = oy * s + ky - g.pad;
+                    let pr = &planes[((c * s + q) * g.h + iy) * pw..][..pw];
                     let r = &mut row[oy * wo..(oy + 1) * wo];
                     r[..ox0].fill(0.0);
                     r[ox1..].fill(0.0);
-                    // ix = ox·stride + kx − pad, in range for ox0..ox1.
-                    let ix0 = ox0 * g.stride + kx - g.pad;
-                    for (dst, src) in r[ox0..ox1]
-                        .iter_mut()
-                        .zip(xr[ix0..].iter().step_by(g.stride))
-                    {
-                        *dst = *src;
+                    if ox1 > ox0 {
+                        let j0 = (ox0 as isize + a) as usize;
+                        r[ox0..ox1].copy_from_slice(&pr[j0..j0 + (ox1 - ox0)]);
                     }
                 }
             }
@@ -120,26 +151,43 @@ fn im2col(g: &ConvGeom, x: &[f32], col: &mut [f32]) {
     }
 }
 
-/// col2im of one image: adds the `[C_in·k·k, Ho·Wo]` columns back onto `dx` (`[C_in, H, W]`,
-/// overwritten).
-fn col2im(g: &ConvGeom, col: &[f32], dx: &mut [f32]) {
+/// col2im of one image: adds the `[C_in·k·k, Ho·Wo]` columns into phase planes (`planes`,
+/// overwritten) and interleaves them into `dx` (`[C_in, H, W]`, overwritten).
+fn col2im(g: &ConvGeom, col: &[f32], planes: &mut [f32], dx: &mut [f32]) {
     let (ho, wo, n) = (g.ho(), g.wo(), g.cols());
-    dx.fill(0.0);
+    let (s, pw) = (g.stride, g.w.div_ceil(g.stride));
+    planes.fill(0.0);
     for c in 0..g.c_in {
-        let xc = &mut dx[c * g.h * g.w..(c + 1) * g.h * g.w];
         for ky in 0..g.k {
             let (oy0, oy1) = g.valid(ky, g.h, ho);
             for kx in 0..g.k {
                 let (ox0, ox1) = g.valid(kx, g.w, wo);
+                if ox1 <= ox0 {
+                    continue;
+                }
+                let (q, a) = phase(g, kx);
                 let row = &col[((c * g.k + ky) * g.k + kx) * n..][..n];
+                let j0 = (ox0 as isize + a) as usize;
                 for oy in oy0..oy1 {
-                    let iy = oy * g.stride + ky - g.pad;
-                    let xr = &mut xc[iy * g.w..(iy + 1) * g.w];
-                    let r = &row[oy * wo..(oy + 1) * wo];
-                    let ix0 = ox0 * g.stride + kx - g.pad;
-                    for (dst, src) in xr[ix0..].iter_mut().step_by(g.stride).zip(&r[ox0..ox1]) {
+                    let iy = oy * s + ky - g.pad;
+                    let pr = &mut planes[((c * s + q) * g.h + iy) * pw..][..pw];
+                    for (dst, src) in pr[j0..j0 + (ox1 - ox0)]
+                        .iter_mut()
+                        .zip(&row[oy * wo + ox0..oy * wo + ox1])
+                    {
                         *dst += *src;
                     }
+                }
+            }
+        }
+    }
+    for c in 0..g.c_in {
+        for y in 0..g.h {
+            let xr = &mut dx[(c * g.h + y) * g.w..][..g.w];
+            for q in 0..s {
+                let pr = &planes[((c * s + q) * g.h + y) * pw..][..pw];
+                for (dst, src) in xr.iter_mut().skip(q).step_by(s).zip(pr) {
+                    *dst = *src;
                 }
             }
         }
@@ -157,9 +205,10 @@ pub fn forward(g: &ConvGeom, x: &[f32], weight: &[f32], bias: &[f32]) -> Vec<f32
     y.par_chunks_mut(m * n)
         .zip(x.par_chunks(per_in))
         .for_each_init(
-            || vec![0.0f32; kr * n],
-            |col, (yi, xi)| {
-                im2col(g, xi, col);
+            || (vec![0.0f32; planes_len(g)], vec![0.0f32; kr * n]),
+            |(planes, col), (yi, xi)| {
+                split_phases(g, xi, planes);
+                im2col(g, planes, col);
                 matmul(
                     MatMut::from_row_major_slice_mut(yi, m, n),
                     Accum::Replace,
@@ -221,8 +270,14 @@ pub fn backward(
         .zip(dx_chunks)
         .enumerate()
         .for_each_init(
-            || (vec![0.0f32; kr * n], vec![0.0f32; m * n]),
-            |(col, dz), (i, (pw, dxi))| {
+            || {
+                (
+                    vec![0.0f32; planes_len(g)],
+                    vec![0.0f32; kr * n],
+                    vec![0.0f32; m * n],
+                )
+            },
+            |(planes, col, dz), (i, (pw, dxi))| {
                 let xi = &x[i * per_in..(i + 1) * per_in];
                 let yi = &y[i * m * n..(i + 1) * m * n];
                 let dyi = &dy[i * m * n..(i + 1) * m * n];
@@ -233,7 +288,8 @@ pub fn backward(
                 for (b, row) in db.iter_mut().zip(dz.chunks(n)) {
                     *b = row.iter().sum();
                 }
-                im2col(g, xi, col);
+                split_phases(g, xi, planes);
+                im2col(g, planes, col);
                 let dzm = MatRef::from_row_major_slice(dz, m, n);
                 matmul(
                     MatMut::from_row_major_slice_mut(dw, m, kr),
@@ -253,7 +309,7 @@ pub fn backward(
                         1.0,
                         Par::Seq,
                     );
-                    col2im(g, col, dxi);
+                    col2im(g, col, planes, dxi);
                 }
             },
         );
@@ -274,7 +330,7 @@ pub fn backward(
 ///
 /// # Panics
 /// When the tensor is not f32 (FusionNet's tensors always are).
-fn f32_data(t: &FlexTensor) -> Cow<'_, [f32]> {
+pub(crate) fn f32_data(t: &FlexTensor) -> Cow<'_, [f32]> {
     if let Some(s) = t.as_slice::<f32>() {
         return Cow::Borrowed(s);
     }
@@ -284,7 +340,8 @@ fn f32_data(t: &FlexTensor) -> Cow<'_, [f32]> {
     }
 }
 
-fn flex(data: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
+/// A contiguous f32 flex tensor of `shape` from row-major `data`.
+pub(crate) fn flex(data: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(data, shape))
 }
 
@@ -416,7 +473,7 @@ impl<C: CheckpointStrategy> ConvReluOps for Autodiff<Flex, C> {
 }
 
 /// Whether `t` lives on burn-flex (with or without autodiff), where [`ConvReluOps`] runs.
-fn on_flex<const D: usize>(t: &Tensor<D>) -> bool {
+pub(crate) fn on_flex<const D: usize>(t: &Tensor<D>) -> bool {
     matches!(
         t.device().as_dispatch().clone().inner(),
         DispatchDevice::Flex(_)
@@ -502,17 +559,12 @@ mod tests {
             &device,
         )
         .require_grad();
-        // A loss whose gradient differs per output element.
-        let probe = |y: Tensor<4>| {
-            let w = Tensor::<4>::random(y.shape(), Distribution::Normal(0.0, 1.0), &{
-                let d = Device::flex().autodiff();
-                d.seed(11);
-                d
-            });
-            (y * w).sum()
-        };
         let ours = conv_relu(&conv, x.clone());
         let theirs = relu(conv.forward(x.clone()));
+        // A loss whose gradient differs per output element (one draw for both, so that tests
+        // running in parallel on the shared device RNG cannot make them differ).
+        let w = Tensor::<4>::random(ours.shape(), Distribution::Normal(0.0, 1.0), &device);
+        let probe = |y: Tensor<4>| (y * w.clone()).sum();
         assert_close(ours.clone(), theirs.clone(), 1e-5, "forward");
         let g1 = probe(ours).backward();
         let g2 = probe(theirs).backward();
@@ -545,6 +597,11 @@ mod tests {
     #[test]
     fn fused_conv_matches_burn_stride_1_no_pad() {
         matches_burn(4, 3, 9, 1, 0);
+    }
+
+    #[test]
+    fn fused_conv_matches_burn_stride_3_pad_2() {
+        matches_burn(2, 3, 20, 3, 2);
     }
 
     #[test]

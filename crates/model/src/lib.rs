@@ -3,6 +3,7 @@
 //! - [`model`]: [`FusionNetConfig`] → [`FusionNet`] (`fusion`, `camera`, `leddar` branches).
 //! - [`checkpoint`]: one-file checkpoints (`weights/last.ckpt`, `weights/best.ckpt`), atomic.
 //! - [`conv`]: fused conv + bias + ReLU with a hand-written backward on burn-flex.
+//! - [`norm`]: training-mode BatchNorm as one operation on burn-flex.
 //! - [`config`]: [`TrainConfig`], the TOML training config (defaults, unknown keys refused).
 //! - [`data`]: dataset → samples → batches through curb-data.
 //! - [`train`]: the training loop and the run directory.
@@ -20,6 +21,7 @@ pub mod data;
 pub mod error;
 pub mod export;
 pub mod model;
+pub mod norm;
 pub mod train;
 pub mod trained;
 

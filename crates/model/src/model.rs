@@ -193,7 +193,7 @@ impl CameraBranch {
         for (i, conv) in self.convs.iter().enumerate() {
             x = crate::conv::conv_relu(conv, x);
             if let Some(bn) = self.norms.get(i) {
-                x = bn.forward(x);
+                x = crate::norm::batch_norm(bn, x);
             }
         }
         x.flatten(1, 3)
