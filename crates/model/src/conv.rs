@@ -34,31 +34,31 @@ use rayon::prelude::*;
 
 /// Geometry of a square convolution (kernel `k`×`k`, one stride and one padding for both axes).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ConvGeom {
+pub(crate) struct ConvGeom {
     /// Input channels.
-    pub c_in: usize,
+    pub(crate) c_in: usize,
     /// Output channels.
-    pub c_out: usize,
+    pub(crate) c_out: usize,
     /// Kernel side, pixels.
-    pub k: usize,
+    pub(crate) k: usize,
     /// Stride, pixels.
-    pub stride: usize,
+    pub(crate) stride: usize,
     /// Zero padding on each side, pixels.
-    pub pad: usize,
+    pub(crate) pad: usize,
     /// Input height, pixels.
-    pub h: usize,
+    pub(crate) h: usize,
     /// Input width, pixels.
-    pub w: usize,
+    pub(crate) w: usize,
 }
 
 impl ConvGeom {
     /// Output height, pixels.
-    pub fn ho(&self) -> usize {
+    pub(crate) fn ho(&self) -> usize {
         (self.h + 2 * self.pad - self.k) / self.stride + 1
     }
 
     /// Output width, pixels.
-    pub fn wo(&self) -> usize {
+    pub(crate) fn wo(&self) -> usize {
         (self.w + 2 * self.pad - self.k) / self.stride + 1
     }
 
@@ -196,7 +196,7 @@ fn col2im(g: &ConvGeom, col: &[f32], planes: &mut [f32], dx: &mut [f32]) {
 
 /// Forward of a batch: `x` `[N, C_in, H, W]`, `weight` `[C_out, C_in, k, k]`, `bias` `[C_out]`
 /// (all row-major) → `relu(conv)` `[N, C_out, Ho, Wo]`.
-pub fn forward(g: &ConvGeom, x: &[f32], weight: &[f32], bias: &[f32]) -> Vec<f32> {
+pub(crate) fn forward(g: &ConvGeom, x: &[f32], weight: &[f32], bias: &[f32]) -> Vec<f32> {
     let (m, kr, n) = (g.c_out, g.rows(), g.cols());
     let per_in = g.c_in * g.h * g.w;
     let batch = x.len() / per_in.max(1);
@@ -229,18 +229,18 @@ pub fn forward(g: &ConvGeom, x: &[f32], weight: &[f32], bias: &[f32]) -> Vec<f32
 
 /// Gradients of one batch.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Grads {
+pub(crate) struct Grads {
     /// `[N, C_in, H, W]`, or `None` when not asked for.
-    pub x: Option<Vec<f32>>,
+    pub(crate) x: Option<Vec<f32>>,
     /// `[C_out, C_in, k, k]`.
-    pub weight: Vec<f32>,
+    pub(crate) weight: Vec<f32>,
     /// `[C_out]`.
-    pub bias: Vec<f32>,
+    pub(crate) bias: Vec<f32>,
 }
 
 /// Backward of [`forward`]: `y` is its output, `dy` the gradient of the loss with respect to it
 /// (both `[N, C_out, Ho, Wo]`); `want_x` asks for the input gradient.
-pub fn backward(
+pub(crate) fn backward(
     g: &ConvGeom,
     x: &[f32],
     weight: &[f32],
@@ -349,7 +349,13 @@ fn geom(x: &FlexTensor, weight: &FlexTensor, stride: usize, pad: usize) -> ConvG
     let xs = x.shape();
     let ws = weight.shape();
     assert!(
-        xs.num_dims() == 4 && ws.num_dims() == 4 && ws[2] == ws[3] && ws[1] == xs[1],
+        xs.num_dims() == 4
+            && ws.num_dims() == 4
+            && ws[2] == ws[3]
+            && ws[1] == xs[1]
+            && xs[2] + 2 * pad >= ws[2]
+            && xs[3] + 2 * pad >= ws[2]
+            && stride > 0,
         "conv_relu: input {xs:?} and weight {ws:?} do not fit a square convolution"
     );
     ConvGeom {
