@@ -522,32 +522,37 @@ pub fn conv_relu(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use burn::nn::conv::Conv2dConfig;
     use burn::tensor::Distribution;
 
     use super::*;
 
+    /// The f32 values of a tensor, row-major.
+    pub(crate) fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+        match t.into_data().try_to_vec::<f32>() {
+            Ok(v) => v,
+            Err(e) => panic!("not f32: {e:?}"),
+        }
+    }
+
     /// Values of `a` and `b` agree to `tol` relative to the largest magnitude in `b`.
-    fn assert_close(a: Tensor<4>, b: Tensor<4>, tol: f32, what: &str) {
-        let (a, b) = (
-            a.into_data().try_to_vec::<f32>(),
-            b.into_data().try_to_vec::<f32>(),
-        );
-        let (Ok(a), Ok(b)) = (a, b) else {
-            panic!("{what}: not f32")
-        };
+    pub(crate) fn assert_close(a: &[f32], b: &[f32], tol: f32, what: &str) {
         assert_eq!(a.len(), b.len(), "{what}: lengths");
         let scale = b.iter().fold(1e-6f32, |m, v| m.max(v.abs()));
         let worst = a
             .iter()
-            .zip(&b)
+            .zip(b)
             .map(|(x, y)| (x - y).abs())
             .fold(0.0f32, f32::max);
         assert!(
             worst <= tol * scale,
             "{what}: max |Δ| {worst} vs scale {scale}"
         );
+    }
+
+    fn assert_tensors_close(a: Tensor<4>, b: Tensor<4>, tol: f32, what: &str) {
+        assert_close(&values(a), &values(b), tol, what);
     }
 
     /// Forward and all three gradients of the fused op match burn's `conv2d` + `relu` on
@@ -571,23 +576,23 @@ mod tests {
         // running in parallel on the shared device RNG cannot make them differ).
         let w = Tensor::<4>::random(ours.shape(), Distribution::Normal(0.0, 1.0), &device);
         let probe = |y: Tensor<4>| (y * w.clone()).sum();
-        assert_close(ours.clone(), theirs.clone(), 1e-5, "forward");
+        assert_tensors_close(ours.clone(), theirs.clone(), 1e-5, "forward");
         let g1 = probe(ours).backward();
         let g2 = probe(theirs).backward();
         let (Some(dx1), Some(dx2)) = (x.grad(&g1), x.grad(&g2)) else {
             panic!("no input gradient")
         };
-        assert_close(dx1, dx2, 1e-5, "dx");
+        assert_tensors_close(dx1, dx2, 1e-5, "dx");
         let w = conv.weight.val();
         let (Some(dw1), Some(dw2)) = (w.grad(&g1), w.grad(&g2)) else {
             panic!("no weight gradient")
         };
-        assert_close(dw1, dw2, 1e-5, "dw");
+        assert_tensors_close(dw1, dw2, 1e-5, "dw");
         let Some(b) = &conv.bias else { panic!("bias") };
         let (Some(db1), Some(db2)) = (b.val().grad(&g1), b.val().grad(&g2)) else {
             panic!("no bias gradient")
         };
-        assert_close(db1.unsqueeze(), db2.unsqueeze(), 1e-5, "db");
+        assert_tensors_close(db1.unsqueeze(), db2.unsqueeze(), 1e-5, "db");
     }
 
     #[test]

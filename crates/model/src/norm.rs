@@ -316,27 +316,7 @@ mod tests {
     use burn::tensor::Distribution;
 
     use super::*;
-
-    fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-        match t.into_data().try_to_vec::<f32>() {
-            Ok(v) => v,
-            Err(e) => panic!("not f32: {e:?}"),
-        }
-    }
-
-    fn assert_close(a: Vec<f32>, b: Vec<f32>, tol: f32, what: &str) {
-        assert_eq!(a.len(), b.len(), "{what}: lengths");
-        let scale = b.iter().fold(1e-6f32, |m, v| m.max(v.abs()));
-        let worst = a
-            .iter()
-            .zip(&b)
-            .map(|(x, y)| (x - y).abs())
-            .fold(0.0f32, f32::max);
-        assert!(
-            worst <= tol * scale,
-            "{what}: max |Δ| {worst} vs scale {scale}"
-        );
-    }
+    use crate::conv::tests::{assert_close, values};
 
     /// Output, gradients and running statistics match burn-nn's BatchNorm after two training
     /// steps (so the running statistics have been blended twice).
@@ -362,8 +342,8 @@ mod tests {
             let ours = batch_norm(&bn, x.clone());
             let theirs = bn_ref.forward(x.clone());
             assert_close(
-                values(ours.clone()),
-                values(theirs.clone()),
+                &values(ours.clone()),
+                &values(theirs.clone()),
                 1e-5,
                 "forward",
             );
@@ -373,20 +353,20 @@ mod tests {
                 Some(v) => values(v),
                 None => panic!("no input gradient"),
             };
-            assert_close(grad(&x, &g1), grad(&x, &g2), 1e-4, "dx");
+            assert_close(&grad(&x, &g1), &grad(&x, &g2), 1e-4, "dx");
             let pgrad = |t: Tensor<1>, g| match t.grad(g) {
                 Some(v) => values(v),
                 None => panic!("no parameter gradient"),
             };
             assert_close(
-                pgrad(bn.gamma.val(), &g1),
-                pgrad(bn_ref.gamma.val(), &g2),
+                &pgrad(bn.gamma.val(), &g1),
+                &pgrad(bn_ref.gamma.val(), &g2),
                 1e-4,
                 "dgamma",
             );
             assert_close(
-                pgrad(bn.beta.val(), &g1),
-                pgrad(bn_ref.beta.val(), &g2),
+                &pgrad(bn.beta.val(), &g1),
+                &pgrad(bn_ref.beta.val(), &g2),
                 1e-5,
                 "dbeta",
             );
@@ -394,12 +374,12 @@ mod tests {
                 values(bn.running_mean.value()),
                 values(bn_ref.running_mean.value()),
             );
-            assert_close(rm.0, rm.1, 1e-5, &format!("running mean, step {step}"));
+            assert_close(&rm.0, &rm.1, 1e-5, &format!("running mean, step {step}"));
             let rv = (
                 values(bn.running_var.value()),
                 values(bn_ref.running_var.value()),
             );
-            assert_close(rv.0, rv.1, 1e-5, &format!("running var, step {step}"));
+            assert_close(&rv.0, &rv.1, 1e-5, &format!("running var, step {step}"));
         }
     }
 }
