@@ -2,12 +2,13 @@
 //!
 //! burn 0.22 computes batch statistics and their gradients through `swap_dims(0, 1)` and
 //! reshapes, which copy the whole activation several times per step; with BatchNorm on, those
-//! copies cost more than every convolution together. Here each channel's statistics are one
-//! pass over its `N` planes (f64 sums, in a fixed order), and the backward is the closed form
+//! copies cost more than every convolution together. Here each channel's statistics take two
+//! passes over its `N` planes (the mean, then the centred squares; eight f32 lanes per plane, f64
+//! across planes, in a fixed order), and the backward is the closed form
 //!
 //! `dx = γ·σ⁻¹·(dy − mean(dy) − x̂·mean(dy·x̂))`, `dγ = Σ dy·x̂`, `dβ = Σ dy`
 //!
-//! with `x̂ = (x − μ)·σ⁻¹` and `σ² ` the biased batch variance, as in burn. [`batch_norm`] also
+//! with `x̂ = (x − μ)·σ⁻¹` and `σ²` the biased batch variance, as in burn. [`batch_norm`] also
 //! updates the running statistics the way burn-nn's `BatchNorm` does, and falls back to
 //! `BatchNorm::forward` in evaluation mode and on every other device.
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
