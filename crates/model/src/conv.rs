@@ -487,7 +487,8 @@ pub(crate) fn on_flex<const D: usize>(t: &Tensor<D>) -> bool {
 }
 
 /// The stride and padding of `conv` when [`ConvReluOps`] can run it: a square kernel, one stride
-/// and one symmetric explicit padding for both axes, no dilation, no groups, and a bias.
+/// and one symmetric explicit padding for both axes, no dilation, no groups (the bias it needs is
+/// matched in [`conv_relu`]).
 fn fused_geometry(conv: &Conv2d) -> Option<(usize, usize)> {
     let [s0, s1] = conv.stride;
     let [k0, k1] = conv.kernel_size;
@@ -496,8 +497,7 @@ fn fused_geometry(conv: &Conv2d) -> Option<(usize, usize)> {
         PaddingConfig2d::Explicit(t, l, b, r) if t == l && t == b && t == r => t,
         _ => return None,
     };
-    (s0 == s1 && k0 == k1 && conv.dilation == [1, 1] && conv.groups == 1 && conv.bias.is_some())
-        .then_some((s0, pad))
+    (s0 == s1 && k0 == k1 && conv.dilation == [1, 1] && conv.groups == 1).then_some((s0, pad))
 }
 
 /// `relu(conv(x))`: the fused kernels of this module on burn-flex when the layer fits them (see
