@@ -183,9 +183,16 @@ fn without_data_the_builtin_default_is_simulated_at_the_configured_frame_interva
     };
     let first = stderr(curbfuse(tmp.path(), &args));
     assert!(first.contains("simulating"), "{first}");
-    let ds = tmp.path().join("runs/datasets/default-40-0-500ms");
+    let ds = tmp.path().join(format!(
+        "runs/datasets/default-40-0-500ms-sim{}",
+        curb_sim::SIM_VERSION
+    ));
     let sim = read(&ds.join("simulate.toml"));
     assert!(sim.contains("frame_interval_ms = 500"), "{sim}");
+    assert!(
+        sim.contains(&format!("sim_version = {}", curb_sim::SIM_VERSION)),
+        "{sim}"
+    );
     // Frames are 500 ms apart within a walk.
     let cam = read(&ds.join("camera.csv"));
     let header: Vec<&str> = cam.lines().next().unwrap_or("").split(',').collect();

@@ -1,8 +1,8 @@
 //! `curbfuse train`: train FusionNet (or one branch) from a TOML config into `runs/train/<name>/`.
 //!
 //! Without `--data` (and no `data.dir` in the config) the built-in simulated dataset is made
-//! once under `runs/datasets/default-<frames>-<seed>/` (`…-<interval>ms/` when
-//! `data.sim_frame_interval_ms` is not the simulator's 100 ms) and reused.
+//! once under `runs/datasets/default-<frames>-<seed>-<interval>ms-sim<version>/` and reused
+//! (`<version>` is [`curb_sim::SIM_VERSION`], so data of an older simulator is never reused).
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
@@ -104,12 +104,9 @@ pub fn dataset_dir(cfg: &TrainConfig) -> anyhow::Result<PathBuf> {
     let frames = cfg.data.frames as u64;
     let seed = cfg.data.sim_seed;
     let interval = cfg.data.sim_frame_interval_ms;
-    // The 10 Hz default keeps its original name, so existing caches stay valid.
-    let name = if interval == curb_sim::SimConfig::default().frame_interval_ms {
-        format!("default-{frames}-{seed}")
-    } else {
-        format!("default-{frames}-{seed}-{interval}ms")
-    };
+    // Keyed by the scene model's version too: a simulator that changed never reuses old frames.
+    let version = curb_sim::SIM_VERSION;
+    let name = format!("default-{frames}-{seed}-{interval}ms-sim{version}");
     let dir = PathBuf::from("runs").join("datasets").join(&name);
     if dir.join("dataset.toml").is_file() {
         return Ok(dir);

@@ -50,6 +50,7 @@ const UNPAIRED_LEDDAR_SEED: u64 = 0x1edd_a500_0000_0001;
 #[derive(Serialize)]
 struct Provenance<'a> {
     generator: String,
+    sim_version: u32,
     seed: u64,
     frames: u64,
     config: &'a SimConfig,
@@ -165,6 +166,7 @@ pub fn simulate(
     write_dataset_toml(out, &meta)?;
     let prov = Provenance {
         generator: format!("curb-sim {}", env!("CARGO_PKG_VERSION")),
+        sim_version: crate::SIM_VERSION,
         seed,
         frames,
         config: cfg,

@@ -27,6 +27,10 @@ pub use error::{Error, Result};
 pub use leddar::{LeddarReading, LeddarTruth};
 pub use scene::{FramePlace, Light, Pavement, Scene, SceneKind, Surface};
 
+/// Version of the scene model: raised whenever the same config and seed make different frames
+/// (2: poles and pedestrians stand clear of the walker's path). Caches of simulated data key on it.
+pub const SIM_VERSION: u32 = 2;
+
 /// The tag columns every simulated dataset carries, in column order.
 pub const TAG_COLUMNS: [&str; 7] = [
     "scene", "light", "wet", "surface", "leaves", "obstacle", "blur",

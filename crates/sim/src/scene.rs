@@ -467,6 +467,19 @@ fn curb_height(rng: &mut ChaCha8Rng, cfg: &SimConfig) -> f32 {
     }
 }
 
+/// Half width of the corridor a walker and its user sweep (centre line to either side), metres.
+pub const WALKER_HALF_WIDTH_M: f32 = 0.5;
+/// How far ahead of a segment's last position the walker keeps clear of obstacles, metres.
+pub const WALKER_STOP_M: f32 = 0.8;
+/// Draws of a pole's or pedestrian's place before the segment goes without one.
+const OBSTACLE_TRIES: usize = 8;
+
+/// True when a cylinder at `c` (segment frame, metres) of radius `r` stands where the walker
+/// goes: within `WALKER_HALF_WIDTH_M` of the path from x = 0 to `end_x + WALKER_STOP_M`.
+pub fn in_walkers_way(c: [f32; 2], r: f32, end_x: f32) -> bool {
+    c[0] + r > 0.0 && c[0] - r < end_x + WALKER_STOP_M && c[1].abs() < r + WALKER_HALF_WIDTH_M
+}
+
 /// Draw one segment; `positive` picks the approach scene.
 fn draw_segment(
     cfg: &SimConfig,
@@ -628,32 +641,45 @@ fn draw_segment(
                 });
                 obstacle_tag = "car";
             }
-        } else if pick < 0.7 {
-            let p = push_to_pavement([uni(rng, 1.0, 4.5), uni(rng, -1.6, 1.6)]);
-            obstacles.push(Obstacle {
-                shape: Shape::Cylinder {
-                    c: p,
-                    r: uni(rng, 0.04, 0.09),
-                },
-                z0: -0.5,
-                z1: uni(rng, 2.5, 4.0),
-                surface: Surface::Pole,
-                albedo: uni(rng, 0.2, 0.6),
-            });
-            obstacle_tag = "pole";
         } else {
-            let p = push_to_pavement([uni(rng, 1.5, 6.0), uni(rng, -2.2, 2.2)]);
-            obstacles.push(Obstacle {
-                shape: Shape::Cylinder {
-                    c: p,
-                    r: uni(rng, 0.17, 0.25),
-                },
-                z0: -0.5,
-                z1: uni(rng, 1.55, 1.9),
-                surface: Surface::Pedestrian,
-                albedo: uni(rng, 0.1, 0.6),
+            let pole = pick < 0.7;
+            let (x, y, r) = if pole {
+                ([1.0, 4.5], [-1.6, 1.6], [0.04, 0.09])
+            } else {
+                ([1.5, 6.0], [-2.2, 2.2], [0.17, 0.25])
+            };
+            let end_x = (len - 1) as f32 * step;
+            // A walker steers round what stands in its way: redraw until clear of the path.
+            let spot = (0..OBSTACLE_TRIES).find_map(|_| {
+                let c = push_to_pavement([uni(rng, x[0], x[1]), uni(rng, y[0], y[1])]);
+                let r = uni(rng, r[0], r[1]);
+                (!in_walkers_way(c, r, end_x)).then_some((c, r))
             });
-            obstacle_tag = "pedestrian";
+            if let Some((c, r)) = spot {
+                let (z1, surface, albedo, tag) = if pole {
+                    (
+                        uni(rng, 2.5, 4.0),
+                        Surface::Pole,
+                        uni(rng, 0.2, 0.6),
+                        "pole",
+                    )
+                } else {
+                    (
+                        uni(rng, 1.55, 1.9),
+                        Surface::Pedestrian,
+                        uni(rng, 0.1, 0.6),
+                        "pedestrian",
+                    )
+                };
+                obstacles.push(Obstacle {
+                    shape: Shape::Cylinder { c, r },
+                    z0: -0.5,
+                    z1,
+                    surface,
+                    albedo,
+                });
+                obstacle_tag = tag;
+            }
         }
     }
     let shadow = if cond.light != Light::Night && chance(rng, s.shadow_fraction) {

@@ -6,7 +6,8 @@ use curb_data::{Label, N_CHANNELS};
 
 use crate::leddar::simulate_leddar;
 use crate::scene::{
-    Beyond, Conditions, Edge, Light, Marking, Pavement, Scene, SceneKind, Surface, Wall, frame_rng,
+    Beyond, Conditions, Edge, Light, Marking, Pavement, Scene, SceneKind, Shape, Surface,
+    WALKER_HALF_WIDTH_M, Wall, frame_rng, frame_scene,
 };
 use crate::trace::trace;
 use crate::{Scratch, SimConfig, Simulator, simulate, simulate_frame};
@@ -286,6 +287,47 @@ fn labels_balanced_and_consistent_with_truth() {
     let share = pos as f64 / (pos + neg) as f64;
     assert!((0.42..=0.58).contains(&share), "positive share {share}");
     assert_eq!(kinds.len(), 7, "{kinds:?}");
+}
+
+#[test]
+fn walker_keeps_clear_of_poles_and_pedestrians() {
+    let cfg = SimConfig {
+        frame_interval_ms: 500,
+        ..SimConfig::default()
+    };
+    let (mut poles, mut pedestrians, mut ahead) = (0, 0, 0);
+    let frames = 4000;
+    for i in 0..frames {
+        let (scene, _) = frame_scene(&cfg, 3, i);
+        for o in &scene.obstacles {
+            let Shape::Cylinder { c, r } = o.shape else {
+                continue;
+            };
+            // The walker is the origin of its own frame.
+            let gap = c[0].hypot(c[1]) - r;
+            assert!(
+                gap >= WALKER_HALF_WIDTH_M - 1e-4,
+                "frame {i}: {:?} {gap:.2} m from the walker",
+                o.surface
+            );
+            match o.surface {
+                Surface::Pole => poles += 1,
+                Surface::Pedestrian => pedestrians += 1,
+                _ => {}
+            }
+            // Obstacles straight ahead, beyond where the walker stops, are still drawn.
+            if c[1].abs() < r + 0.2 && c[0] > 0.0 {
+                ahead += 1;
+            }
+        }
+    }
+    // Obstacles in 30 % of segments, poles 30 % and pedestrians 30 % of those on the road side.
+    assert!(poles > frames / 40, "{poles} pole frames");
+    assert!(pedestrians > frames / 40, "{pedestrians} pedestrian frames");
+    assert!(
+        ahead > frames / 200,
+        "{ahead} frames with an obstacle straight ahead"
+    );
 }
 
 #[test]
