@@ -121,6 +121,8 @@ fn val_gives_the_same_report_under_burn_and_tract() {
             "all",
             "--out",
             &tmp.path().join("plots").display().to_string(),
+            "--predictions",
+            &tmp.path().join("pred.csv").display().to_string(),
         ],
     );
     assert!(
@@ -131,6 +133,25 @@ fn val_gives_the_same_report_under_burn_and_tract() {
     assert_eq!(b, t, "burn and tract reports differ");
     assert!(t["n"].as_u64().is_some_and(|n| n > 0 && n <= 40), "{t}");
     assert!(t["policy"]["approaches"].as_u64().is_some(), "{t}");
+    // The per-frame CSV counts to the report's confusion matrix [[tn, fp], [fn, tp]].
+    let pred = std::fs::read_to_string(tmp.path().join("pred.csv")).unwrap_or_default();
+    let mut lines = pred.lines();
+    let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name);
+    let (Some(ti), Some(pi)) = (col("truth"), col("predicted")) else {
+        panic!("pred.csv header lacks truth/predicted: {header:?}")
+    };
+    assert!(col("scene").is_some(), "tags missing: {header:?}");
+    let mut cm = [[0u64; 2]; 2];
+    let mut rows = 0;
+    for l in lines {
+        let f: Vec<&str> = l.split(',').collect();
+        let k = |v: &str| usize::from(v == "positive");
+        cm[k(f[ti])][k(f[pi])] += 1;
+        rows += 1;
+    }
+    assert_eq!(Some(rows), t["n"].as_u64(), "{pred}");
+    assert_eq!(serde_json::json!(cm), t["confusion"], "{pred}");
     assert!(tmp.path().join("plots/confusion_matrix.png").is_file());
     assert!(tmp.path().join("plots/val_errors.png").is_file());
 }

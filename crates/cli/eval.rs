@@ -350,13 +350,25 @@ fn keep_worst(errors: &mut Vec<ErrorFrame>) {
     errors.truncate(16);
 }
 
-/// Write the `--json` file (atomically enough for a report: temp file + rename).
+/// Write the `--json` file.
 pub fn write_json(eval: &Evaluation, path: &Path) -> anyhow::Result<()> {
+    write_report(path, &eval.to_json())
+}
+
+/// Write the `--predictions` CSV: one row per evaluated frame (see `curb_report::predictions`).
+pub fn write_predictions(eval: &Evaluation, path: &Path) -> anyhow::Result<()> {
+    write_report(path, &curb_report::predictions_csv(&eval.predictions)?)
+}
+
+/// Write a report file, atomically enough for a report: a temp file beside it, then a rename.
+fn write_report(path: &Path, text: &str) -> anyhow::Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("{}", dir.display()))?;
     }
-    let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, eval.to_json()).with_context(|| format!("{}", tmp.display()))?;
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(".tmp");
+    let tmp = path.with_file_name(name);
+    std::fs::write(&tmp, text).with_context(|| format!("{}", tmp.display()))?;
     std::fs::rename(&tmp, path).with_context(|| format!("{}", path.display()))?;
     Ok(())
 }

@@ -19,6 +19,10 @@ pub struct Args {
     /// Write the report as JSON to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Write one CSV row per evaluated frame to this file: id, session, timestamp_ms, truth,
+    /// predicted, p_positive, both logits, then the frame's tags.
+    #[arg(long)]
+    pub predictions: Option<PathBuf>,
     /// Warning policy on sequences, e.g. `3-of-5`: warn when k of the last n frames of a
     /// session are positive; reports misses, false alarms per hour and the warning delay.
     #[arg(long, value_name = "K-of-N")]
@@ -73,6 +77,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(j) = &args.json {
         eval::write_json(&ev, j)?;
         println!("report written to {}", j.display());
+    }
+    if let Some(p) = &args.predictions {
+        eval::write_predictions(&ev, p)?;
+        println!(
+            "{} predictions written to {}",
+            ev.predictions.len(),
+            p.display()
+        );
     }
     if let Some(dir) = &args.out {
         for f in eval::write_plots(&ev, dir)? {

@@ -11,8 +11,10 @@ pub mod metrics;
 #[cfg(feature = "plots")]
 pub mod plots;
 pub mod policy;
+pub mod predictions;
 
 pub use compare::ComparisonTable;
 pub use error::{Error, Result};
 pub use metrics::{ClassMetrics, Prediction, Report, SliceReport, evaluate, softmax2};
 pub use policy::{KOfN, PolicyReport, evaluate_policy};
+pub use predictions::predictions_csv;
