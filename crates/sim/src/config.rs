@@ -189,7 +189,9 @@ pub struct SceneConfig {
     pub leaves_fraction: f64,
     /// Share of walks on mosaic cobbles instead of slabs.
     pub cobble_fraction: f64,
-    /// Share of scene segments with an obstacle (car, pole, pedestrian).
+    /// Share of scene segments with an obstacle (car, pole, pedestrian); poles and pedestrians
+    /// stand clear of the walker's path (`scene::in_walkers_way`), so a few segments end up with
+    /// none.
     pub obstacle_fraction: f64,
     /// Share of daylight segments with a cast shadow.
     pub shadow_fraction: f64,

@@ -1,5 +1,6 @@
-//! Writing a simulated walker-dataset v1 directory: `dataset.toml`, `simulate.toml` (seed and
-//! resolved config, for reproduction), `images/*.png`, `camera.csv`, `leddar.csv`.
+//! Writing a simulated walker-dataset v1 directory: `dataset.toml`, `simulate.toml` (generator,
+//! scene-model version [`crate::SIM_VERSION`], seed and resolved config, for reproduction),
+//! `images/*.png`, `camera.csv`, `leddar.csv`.
 //!
 //! Frames are made in chunks of `chunk_frames`, in parallel with rayon (each worker renders and
 //! writes its PNGs), then the chunk's CSV rows are written in frame order, so memory stays bounded
