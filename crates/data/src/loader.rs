@@ -16,9 +16,9 @@ use crate::read::Dataset;
 /// One batch in the model's input layout.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Batch {
-    /// `[n, 1, 225, 225]` row-major normalized images (zeros when camera inputs are off).
+    /// `[n, 1, 225, 225]` row-major normalized images (empty when camera inputs are off).
     pub images: Vec<f32>,
-    /// `[n, 16]` normalized Leddar inputs (zeros when Leddar inputs are off).
+    /// `[n, 16]` normalized Leddar inputs (empty when Leddar inputs are off).
     pub leddar: Vec<f32>,
     /// Class index per sample (negative 0, positive 1).
     pub labels: Vec<usize>,
@@ -26,7 +26,7 @@ pub struct Batch {
     pub n: usize,
 }
 
-/// Which model inputs to fill; an input that is off is zero-filled (the model has no such
+/// Which model inputs to fill; an input that is off is left empty (the model has no such
 /// branch), one that is on must exist for every sample.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Inputs {
@@ -183,9 +183,7 @@ impl<'a> Loader<'a> {
         let n = indices.len();
         b.n = n;
         b.images.clear();
-        b.images.resize(n * IMAGE_PIXELS, 0.0);
         b.leddar.clear();
-        b.leddar.resize(n * N_CHANNELS, 0.0);
         b.labels.clear();
         for &i in indices {
             let s = self.samples.get(i).ok_or_else(|| Error::Dataset {
@@ -195,6 +193,8 @@ impl<'a> Loader<'a> {
             b.labels.push(s.label.index());
         }
         if self.inputs.leddar {
+            // A sample without a Leddar partner keeps zeros (pairing gives every sample one).
+            b.leddar.resize(n * N_CHANNELS, 0.0);
             let led = self.ds.leddar.as_deref().unwrap_or(&[]);
             for (out, &i) in b.leddar.chunks_mut(N_CHANNELS).zip(indices) {
                 if let Some(r) = self.samples[i].leddar.and_then(|l| led.get(l)) {
@@ -203,6 +203,7 @@ impl<'a> Loader<'a> {
             }
         }
         if self.inputs.camera {
+            b.images.resize(n * IMAGE_PIXELS, 0.0);
             b.images
                 .par_chunks_mut(IMAGE_PIXELS)
                 .zip(indices.par_iter())
@@ -325,10 +326,7 @@ mod tests {
         assert_eq!(a.n, 6);
         assert_eq!(a.images.len(), 6 * IMAGE_PIXELS);
         assert_eq!(a.labels, vec![0, 1, 0, 1, 0, 1]);
-        assert!(
-            a.leddar.iter().all(|&v| v == 0.0),
-            "Leddar input off → zeros"
-        );
+        assert!(a.leddar.is_empty(), "Leddar input off → empty");
         let c = run(2, &[3], 0)?;
         assert_eq!(c.images[..], a.images[3 * IMAGE_PIXELS..4 * IMAGE_PIXELS]);
         let d = run(2, &[3], 1)?;

@@ -261,7 +261,6 @@ impl Prepared {
         )?;
         Ok(Batches {
             loader,
-            inputs,
             epoch: train_epoch.unwrap_or(0) as u64,
         })
     }
@@ -271,20 +270,12 @@ impl Prepared {
 #[derive(Debug)]
 pub struct Batches<'a> {
     loader: Loader<'a>,
-    inputs: Inputs,
     epoch: u64,
 }
 
 impl Batches<'_> {
     /// Assemble the batch of `idx` (sample indices) into `out`, reusing its buffers.
     pub fn fill(&self, idx: &[usize], out: &mut Batch) -> Result<()> {
-        self.loader.batch_into(idx, self.epoch, out)?;
-        if !self.inputs.camera {
-            out.images.clear();
-        }
-        if !self.inputs.leddar {
-            out.leddar.clear();
-        }
-        Ok(())
+        Ok(self.loader.batch_into(idx, self.epoch, out)?)
     }
 }
