@@ -360,17 +360,13 @@ pub fn write_predictions(eval: &Evaluation, path: &Path) -> anyhow::Result<()> {
     write_report(path, &curb_report::predictions_csv(&eval.predictions)?)
 }
 
-/// Write a report file, atomically enough for a report: a temp file beside it, then a rename.
+/// Write a report file through curb-data's atomic write (temp file, fsync, rename), creating
+/// its directory first.
 fn write_report(path: &Path, text: &str) -> anyhow::Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("{}", dir.display()))?;
     }
-    let mut name = path.file_name().unwrap_or_default().to_os_string();
-    name.push(".tmp");
-    let tmp = path.with_file_name(name);
-    std::fs::write(&tmp, text).with_context(|| format!("{}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("{}", path.display()))?;
-    Ok(())
+    Ok(curb_data::write::write_atomic(path, text.as_bytes())?)
 }
 
 /// Write `confusion_matrix.png` and `val_errors.png` into `dir`; returns the files written.
