@@ -1,5 +1,6 @@
 //! Scene statistics over many frames (no rendering): label shares, scene kinds, and how often
-//! the Leddar footprint (default 0.52–1.56 m ahead) actually reaches an edge with a drop.
+//! the Leddar footprint (default 0.93–3.61 m ahead on flat ground) actually reaches an edge with
+//! a drop.
 //! `cargo run --release -p curb-sim --example stats -- 20000`
 use std::collections::BTreeMap;
 
