@@ -215,31 +215,35 @@ fn without_data_the_builtin_default_is_simulated_at_the_configured_frame_interva
     assert!(!again.contains("simulating"), "{again}");
 }
 
-#[test]
-fn resume_after_a_kill_reproduces_the_uninterrupted_run() {
-    let tmp = tempdir();
-    let (data, _) = setup(tmp.path(), 48);
-    let d = data.display().to_string();
-    let four = tmp.path().join("four.toml");
-    write(&four, &TINY.replace("epochs = 3", "epochs = 4"));
-    let f = four.display().to_string();
-    curbfuse_ok(tmp.path(), &train_args(&d, &f, "full"));
+/// Train `cfg` (4 epochs on `data`) twice uninterrupted and once killed after its first epoch
+/// and resumed; all three must end with the same results.csv and the same `last` and `best`
+/// weights. Returns the runs directory; the resumed run is `<tag>cut`.
+fn check_resume(dir: &Path, data: &str, cfg_text: &str, tag: &str) -> PathBuf {
+    let cfg = dir.join(format!("{tag}four.toml"));
+    write(&cfg, cfg_text);
+    let f = cfg.display().to_string();
+    let (full, again, cut_name) = (
+        format!("{tag}full"),
+        format!("{tag}again"),
+        format!("{tag}cut"),
+    );
+    curbfuse_ok(dir, &train_args(data, &f, &full));
     // Same seed, same machine: identical results (but the time column) and weights.
-    curbfuse_ok(tmp.path(), &train_args(&d, &f, "again"));
-    let runs = tmp.path().join("runs/train");
+    curbfuse_ok(dir, &train_args(data, &f, &again));
+    let runs = dir.join("runs/train");
     assert_eq!(
-        results_without_time(&runs.join("full")),
-        results_without_time(&runs.join("again"))
+        results_without_time(&runs.join(&full)),
+        results_without_time(&runs.join(&again))
     );
     assert_eq!(
-        sections(&runs.join("full/weights/last.ckpt")),
-        sections(&runs.join("again/weights/last.ckpt"))
+        sections(&runs.join(&full).join("weights/last.ckpt")),
+        sections(&runs.join(&again).join("weights/last.ckpt"))
     );
 
     // Kill a run once its first epoch is reported, then resume it.
     let mut child = match Command::new(env!("CARGO_BIN_EXE_curbfuse"))
-        .args(train_args(&d, &f, "cut"))
-        .current_dir(tmp.path())
+        .args(train_args(data, &f, &cut_name))
+        .current_dir(dir)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -256,26 +260,46 @@ fn resume_after_a_kill_reproduces_the_uninterrupted_run() {
     }
     let _ = child.kill();
     let _ = child.wait();
-    let cut = runs.join("cut");
+    let cut = runs.join(&cut_name);
     assert!(cut.join("weights/last.ckpt").is_file());
     let rows_before = read(&cut.join("results.csv")).lines().count();
     assert!(rows_before < 5, "the kill came too late to test anything");
     curbfuse_ok(
-        tmp.path(),
-        &["train", "--resume", "--name", "cut", "--no-export"],
+        dir,
+        &["train", "--resume", "--name", &cut_name, "--no-export"],
     );
     assert_eq!(
-        results_without_time(&runs.join("full")),
+        results_without_time(&runs.join(&full)),
         results_without_time(&cut)
     );
     assert_eq!(
-        sections(&runs.join("full/weights/last.ckpt")),
+        sections(&runs.join(&full).join("weights/last.ckpt")),
         sections(&cut.join("weights/last.ckpt")),
         "resumed weights differ from the uninterrupted run's"
     );
     assert_eq!(
-        sections(&runs.join("full/weights/best.ckpt")).0,
+        sections(&runs.join(&full).join("weights/best.ckpt")).0,
         sections(&cut.join("weights/best.ckpt")).0
+    );
+    runs
+}
+
+#[test]
+fn resume_after_a_kill_reproduces_the_uninterrupted_run() {
+    let tmp = tempdir();
+    let (data, _) = setup(tmp.path(), 48);
+    let d = data.display().to_string();
+    let runs = check_resume(
+        tmp.path(),
+        &d,
+        &TINY.replace("epochs = 3", "epochs = 4"),
+        "",
+    );
+    let cut = runs.join("cut");
+    // Without a weight average, `model` is the optimizer's weights: no `train_model` section.
+    let last = curb_model::checkpoint::Checkpoint::read(&runs.join("full/weights/last.ckpt"));
+    assert!(
+        last.is_ok_and(|c| c.section("optimizer").is_some() && c.section("train_model").is_none())
     );
 
     // Resuming with a different config names what differs.
@@ -303,6 +327,34 @@ fn resume_after_a_kill_reproduces_the_uninterrupted_run() {
         2,
     );
     assert!(err.contains("last.ckpt"), "{err}");
+}
+
+#[test]
+fn a_weight_average_is_validated_kept_and_resumed() {
+    let tmp = tempdir();
+    let (data, _) = setup(tmp.path(), 48);
+    let d = data.display().to_string();
+    let cfg = TINY
+        .replace("epochs = 3", "epochs = 4")
+        .replace("seed = 7", "seed = 7\nema_decay = 0.9\nema_tau = 3.0");
+    let runs = check_resume(tmp.path(), &d, &cfg, "ema");
+    // `last` holds the average (evaluated, exported) and the optimizer's weights apart.
+    let last = runs.join("emafull/weights/last.ckpt");
+    let batch = curb_model::bench::synthetic_batch(3);
+    let logits = |section: &str| {
+        let device = curb_model::default_device();
+        match curb_model::Trained::load_section(&last, section, &device)
+            .and_then(|t| t.try_logits(&batch.images, &batch.leddar, batch.n))
+        {
+            Ok(l) => l,
+            Err(e) => panic!("{}: {e}", last.display()),
+        }
+    };
+    assert_ne!(
+        logits("model"),
+        logits("train_model"),
+        "the average equals the trained weights"
+    );
 }
 
 #[test]

@@ -1,6 +1,7 @@
 //! Checkpoint files (`weights/last.ckpt`, `weights/best.ckpt`): one file holding a JSON header
 //! (architecture, preprocessing, resolved run config, epoch, step, early-stopping state) and burn
-//! burnpack sections (model record; optimizer record in `last`). One file, written to a temp file,
+//! burnpack sections (`model`: the weights to evaluate and export; in `last` also the optimizer
+//! record, the history and, with a weight average, `train_model`: the optimizer's own weights). One file, written to a temp file,
 //! fsynced and renamed, so a kill at any moment leaves the previous checkpoint loadable.
 //!
 //! Layout: `CURBCKPT` (8 bytes) · format version u32 LE · header length u64 LE · header JSON ·
@@ -65,7 +66,7 @@ pub struct Header {
 pub struct Checkpoint {
     /// The header.
     pub header: Header,
-    /// (name, bytes) in file order: `model`, then optionally `optimizer`.
+    /// (name, bytes) in file order: `model`, then optionally `train_model`, `optimizer`, `history`.
     pub sections: Vec<(String, Vec<u8>)>,
 }
 
@@ -160,11 +161,23 @@ impl Checkpoint {
     /// Load the model section into a freshly built network on `device`. A record that does not
     /// match the architecture in the header is refused with the mismatch named.
     pub fn load_model(&self, path: &Path, device: &burn::prelude::Device) -> Result<FusionNet> {
+        self.load_section("model", path, device)
+    }
+
+    /// Load the weights of section `name` (`model`: the weights to evaluate and export;
+    /// `train_model`: in a `last` checkpoint of a run with a weight average, the optimizer's own
+    /// weights) into a freshly built network on `device`.
+    pub fn load_section(
+        &self,
+        name: &str,
+        path: &Path,
+        device: &burn::prelude::Device,
+    ) -> Result<FusionNet> {
         self.header.model.check()?;
         let net = self.header.model.init(device);
-        let bytes = self.section("model").ok_or_else(|| Error::Checkpoint {
+        let bytes = self.section(name).ok_or_else(|| Error::Checkpoint {
             path: path.to_path_buf(),
-            message: "no `model` section".into(),
+            message: format!("no `{name}` section"),
         })?;
         load_record_into(net, bytes, path)
     }

@@ -21,11 +21,13 @@
 //! | `train.gamma` | 0.1 | step schedule: decay factor | (0, 1] |
 //! | `train.grad_clip` | 0 | clip the gradient norm to this; 0 = off | ≥ 0 |
 //! | `train.patience` | 0 | stop after this many epochs without val-loss gain; 0 = off | |
+//! | `train.ema_decay` | 0 | validate, keep and export a moving average of the weights (see [`crate::ema`]); 0 = off | [0, 1) |
+//! | `train.ema_tau` | 2000 | the average's warm-up, optimizer steps | > 0 |
 //! | `train.seed` | 0 | weights, shuffling, pairing, augmentation | |
 //! | `train.threads` | 0 | CPU threads; 0 = all cores | 0..=256 |
 //! | `train.max_train_batches` | 0 | cap on steps per epoch (quick runs); 0 = all | |
 //! | `preprocess.*` | see `curb_data::Preprocess` | image/Leddar normalization | |
-//! | `augment.*` | see `curb_data::AugmentConfig` (on: ±10° rotation, ±10 % shift and zoom, ±5° shear, ±20 % brightness/contrast, blur p 0.2) | camera augmentation of training batches | |
+//! | `augment.*` | see `curb_data::AugmentConfig` (on: ±2° rotation, ±2 % shift, ±3 % zoom, no shear, ±20 % brightness/contrast, blur p 0.2) | camera augmentation of training batches | |
 //! | `[[curriculum]]` | none | stages: `name`, `epochs`, `include`/`exclude` tag filters | |
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -166,6 +168,10 @@ pub struct TrainSection {
     pub grad_clip: f64,
     /// Early-stopping patience in epochs (0 = off).
     pub patience: usize,
+    /// Decay of the weight average that is validated, kept and exported (0 = off).
+    pub ema_decay: f64,
+    /// Warm-up of the weight average, optimizer steps.
+    pub ema_tau: f64,
     /// Seed of weights, shuffling, pairing, augmentation.
     pub seed: u64,
     /// CPU threads (0 = all cores).
@@ -187,6 +193,8 @@ impl Default for TrainSection {
             gamma: 0.1,
             grad_clip: 0.0,
             patience: 0,
+            ema_decay: 0.0,
+            ema_tau: 2000.0,
             seed: 0,
             threads: 0,
             max_train_batches: 0,
@@ -373,6 +381,18 @@ impl TrainConfig {
                 format!("must be ≥ 0 (0 = off), got {}", t.grad_clip),
             ));
         }
+        if !(t.ema_decay >= 0.0 && t.ema_decay < 1.0) {
+            return Err(cfg_err(
+                "train.ema_decay",
+                format!("must be in [0, 1) (0 = off), got {}", t.ema_decay),
+            ));
+        }
+        if !(t.ema_tau > 0.0 && t.ema_tau.is_finite()) {
+            return Err(cfg_err(
+                "train.ema_tau",
+                format!("must be > 0 (optimizer steps), got {}", t.ema_tau),
+            ));
+        }
         if t.threads > 256 {
             return Err(cfg_err(
                 "train.threads",
@@ -543,6 +563,13 @@ mod tests {
             "f.toml",
         ));
         assert!(k.starts_with("train.batch_size"), "{k}");
+        let k = key_of(TrainConfig::from_toml_str(
+            "[train]\nema_decay = 1.0\n",
+            "f",
+        ));
+        assert!(k.starts_with("train.ema_decay"), "{k}");
+        let k = key_of(TrainConfig::from_toml_str("[train]\nema_tau = 0.0\n", "f"));
+        assert!(k.starts_with("train.ema_tau"), "{k}");
         let k = key_of(TrainConfig::from_toml_str(
             "[data]\nsim_frame_interval_ms = 0\n",
             "f.toml",

@@ -5,6 +5,7 @@
 //! - [`conv`]: fused conv + bias + ReLU with a hand-written backward on burn-flex.
 //! - [`norm`]: training-mode BatchNorm as one operation on burn-flex.
 //! - [`config`]: [`TrainConfig`], the TOML training config (defaults, unknown keys refused).
+//! - [`ema`]: the moving average of the weights that validation, `best` and the export use.
 //! - [`data`]: dataset → samples → batches through curb-data.
 //! - [`train`]: the training loop and the run directory.
 //! - [`trained`]: [`Trained`] loads a checkpoint for evaluation and export.
@@ -18,6 +19,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod conv;
 pub mod data;
+pub mod ema;
 pub mod error;
 pub mod export;
 pub mod model;

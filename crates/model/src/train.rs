@@ -1,11 +1,13 @@
 //! The training loop: AdamW (decoupled weight decay), softmax cross-entropy, constant / cosine /
 //! step learning rate, optional per-tensor gradient-norm clipping, early stopping on val loss,
-//! curriculum stages, NaN guard, and the run directory (`config.toml`, `results.csv`, plots,
-//! `weights/{last,best}.ckpt`, `metrics.json`).
+//! curriculum stages, NaN guard, an optional moving average of the weights ([`crate::ema`]: then
+//! validation, `best` and the export use the average), and the run directory (`config.toml`,
+//! `results.csv`, plots, `weights/{last,best}.ckpt`, `metrics.json`).
 //!
 //! Determinism: the weights come from `device.seed(seed)`; the epoch's shuffle, by-label pairing
 //! draw and stage filter are pure functions of (seed, epoch), so a run resumed from
-//! `weights/last.ckpt` (model + optimizer + progress) follows the uninterrupted run exactly.
+//! `weights/last.ckpt` (model, average, optimizer, progress) follows the uninterrupted run
+//! exactly.
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -24,6 +26,7 @@ use serde::{Deserialize, Serialize};
 use crate::checkpoint::{self, Checkpoint, Header, Progress};
 use crate::config::TrainConfig;
 use crate::data::{Batch, Prepared};
+use crate::ema::Ema;
 use crate::error::{Error, Result};
 use crate::model::{FusionNet, IMAGE_SIZE, N_CHANNELS};
 
@@ -333,7 +336,7 @@ pub fn train(
     let net_cfg = cfg.model.to_burn();
     net_cfg.check()?;
 
-    let (mut model, mut optim, mut progress, mut history) = if resume {
+    let (mut model, ema, mut optim, mut progress, mut history) = if resume {
         let ck = Checkpoint::read(&paths.last())?;
         if ck.header.run_config != cfg_text {
             let old: TrainConfig =
@@ -352,7 +355,16 @@ pub fn train(
                 });
             }
         }
-        let model = ck.load_model(&paths.last(), &device)?;
+        // With a weight average, `model` holds the average and `train_model` the optimizer's
+        // weights; without one, `model` is both.
+        let averaged = cfg.train.ema_decay > 0.0;
+        let train_section = if averaged { "train_model" } else { "model" };
+        let model = ck.load_section(train_section, &paths.last(), &device)?;
+        let ema = if averaged {
+            Some(ck.load_model(&paths.last(), &plain)?)
+        } else {
+            None
+        };
         let optim_bytes = ck.section("optimizer").ok_or_else(|| Error::Checkpoint {
             path: paths.last(),
             message: "no optimizer section (not a `last` checkpoint?)".into(),
@@ -378,20 +390,31 @@ pub fn train(
             ck.header.progress.epoch,
             ck.header.progress.step
         ));
-        (model, optim, ck.header.progress, history)
+        (model, ema, optim, ck.header.progress, history)
     } else {
         std::fs::create_dir_all(run_dir.join("weights"))
             .map_err(|e| Error::io(run_dir.join("weights"), e))?;
         checkpoint::atomic_write(&paths.config(), cfg_text.as_bytes())?;
         device.seed(cfg.train.seed);
+        let model = net_cfg.init(&device);
+        let ema = (cfg.train.ema_decay > 0.0).then(|| model.valid());
         (
-            net_cfg.init(&device),
+            model,
+            ema,
             optimizer(cfg),
             Progress::default(),
             History::default(),
         )
     };
     model.check_inputs(data.has_camera(), data.has_leddar())?;
+    let mut ema = ema.map(|m| Ema::new(m, cfg.train.ema_decay, cfg.train.ema_tau));
+    if ema.is_some() {
+        obs.note(&format!(
+            "validating, keeping and exporting a moving average of the weights (decay {}, \
+             warm-up {} steps)",
+            cfg.train.ema_decay, cfg.train.ema_tau
+        ));
+    }
     let run_id = run_dir
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
@@ -464,14 +487,19 @@ pub fn train(
                 });
             }
             progress.step += 1;
+            if let Some(e) = ema.as_mut() {
+                e.update(&model, progress.step)?;
+            }
             loss_sum += loss as f64 * batch.n as f64;
             correct += ok;
             seen += batch.n;
             obs.step(k + 1, loss_sum / seen as f64);
         }
 
-        // Validation with BatchNorm's running stats.
-        let vm = model.valid();
+        // Validation with BatchNorm's running stats, of the average when there is one.
+        let vm = ema
+            .as_ref()
+            .map_or_else(|| model.valid(), |e| e.model.clone());
         let logits = predict(&vm, data, &data.val, &plain)?;
         let val_loss = mean_ce(&logits, &val_labels);
         if !val_loss.is_finite() {
@@ -513,7 +541,7 @@ pub fn train(
             progress.epochs_without_improvement += 1;
         }
 
-        let model_bytes = checkpoint::model_bytes(&model)?;
+        let model_bytes = checkpoint::model_bytes(&vm)?;
         let hist_bytes =
             serde_json::to_vec(&history).map_err(|e| Error::Internal(format!("history: {e}")))?;
         if improved {
@@ -529,13 +557,15 @@ pub fn train(
             .into_bytes()
             .map_err(|e| Error::Internal(format!("serializing the optimizer: {e}")))?;
         // `last` is written after `best`, so a `last` always has its `best` on disk.
+        let mut sections = vec![("model".into(), model_bytes)];
+        if ema.is_some() {
+            sections.push(("train_model".into(), checkpoint::model_bytes(&model)?));
+        }
+        sections.push(("optimizer".into(), optim_bytes.to_vec()));
+        sections.push(("history".into(), hist_bytes));
         Checkpoint {
             header: header(progress),
-            sections: vec![
-                ("model".into(), model_bytes),
-                ("optimizer".into(), optim_bytes.to_vec()),
-                ("history".into(), hist_bytes),
-            ],
+            sections,
         }
         .write(&paths.last())?;
         write_results(run_dir, &history.rows)?;

@@ -39,6 +39,13 @@ impl Trained {
 
     /// [`Trained::load`] onto a given device.
     pub fn load_on(path: &Path, device: &Device) -> Result<Self> {
+        Self::load_section(path, "model", device)
+    }
+
+    /// The weights of one checkpoint section: `model` (what [`Trained::load`] takes: the weights
+    /// to evaluate and export) or, in the `last` checkpoint of a run with a weight average,
+    /// `train_model` (the optimizer's own weights).
+    pub fn load_section(path: &Path, section: &str, device: &Device) -> Result<Self> {
         let file = checkpoint::resolve(path);
         if !file.is_file() {
             return Err(Error::Checkpoint {
@@ -52,7 +59,7 @@ impl Trained {
             });
         }
         let ck = Checkpoint::read(&file)?;
-        let model = ck.load_model(&file, device)?.valid();
+        let model = ck.load_section(section, &file, device)?.valid();
         Ok(Trained {
             model,
             config: ck.header.model.clone(),
