@@ -1,8 +1,9 @@
 //! Checkpoint files (`weights/last.ckpt`, `weights/best.ckpt`): one file holding a JSON header
 //! (architecture, preprocessing, resolved run config, epoch, step, early-stopping state) and burn
 //! burnpack sections (`model`: the weights to evaluate and export; in `last` also the optimizer
-//! record, the history and, with a weight average, `train_model`: the optimizer's own weights). One file, written to a temp file,
-//! fsynced and renamed, so a kill at any moment leaves the previous checkpoint loadable.
+//! record, the history and, with a weight average, `train_model`: the optimizer's own weights).
+//! One file, written to a temp file, fsynced and renamed, so a kill at any moment leaves the
+//! previous checkpoint loadable.
 //!
 //! Layout: `CURBCKPT` (8 bytes) · format version u32 LE · header length u64 LE · header JSON ·
 //! then each section's bytes in header order (lengths in the header).
