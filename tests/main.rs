@@ -3,6 +3,7 @@
 mod util;
 
 mod data_cli;
+mod eval_cli;
 mod igpr_cli;
 mod infer_cli;
 mod lidar_cli;

@@ -85,6 +85,8 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        // `curbfuse … | head`: the reader has gone; stop quietly.
+        Err(e) if curbfuse_cli::is_broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(curbfuse_cli::exit_code(&e))

@@ -3,13 +3,12 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use curb_data::{Dataset, LeddarDistances, N_CHANNELS};
+use curb_data::{Branches, Dataset, LeddarDistances, N_CHANNELS};
 use curb_infer::{Batch, InferOptions, OnnxModel};
-use curb_report::Prediction;
+use curb_report::eval::{self, BatchDone, EvalOptions, SplitChoice};
 use serde::Serialize;
 
 use crate::bad_input;
-use crate::eval::{self, EvalOptions, SplitSel};
 
 /// Arguments of `curbfuse predict`.
 #[derive(Debug, clap::Args)]
@@ -79,7 +78,7 @@ pub fn parse_leddar(s: &str) -> anyhow::Result<LeddarDistances> {
     Ok(d)
 }
 
-/// Every frame's preprocessed inputs and logits, for `--dump`.
+/// Every frame's preprocessed inputs and logits, for `--dump` (held in memory only then).
 #[derive(Debug, Default)]
 struct Dump {
     inputs: Batch,
@@ -87,6 +86,17 @@ struct Dump {
 }
 
 impl Dump {
+    fn add(&mut self, b: Branches, batch: &Batch, logits: &[[f32; 2]]) {
+        if b.uses_camera() {
+            self.inputs.images.extend_from_slice(batch.image());
+        }
+        if b.uses_leddar() {
+            self.inputs.leddar.extend_from_slice(batch.leddar());
+        }
+        self.inputs.n += batch.len();
+        self.logits.extend_from_slice(logits);
+    }
+
     fn write(&self, path: &Path) -> anyhow::Result<()> {
         let opt = |v: &[f32]| (!v.is_empty()).then(|| v.to_vec());
         let doc = serde_json::json!({
@@ -95,33 +105,9 @@ impl Dump {
             "leddar": opt(self.inputs.leddar()),
             "logits": self.logits,
         });
-        std::fs::write(path, serde_json::to_string(&doc)?)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+        curb_data::write::write_atomic(path, serde_json::to_string(&doc)?.as_bytes())?;
+        Ok(())
     }
-}
-
-/// Latency = preprocessing (normalization) + tract, not the image decode.
-fn predict_one(
-    model: &mut OnnxModel,
-    batch: &mut Batch,
-    image: Option<&curb_data::GrayFrame>,
-    leddar: Option<&LeddarDistances>,
-    dump: &mut Dump,
-) -> anyhow::Result<([f32; 2], f64)> {
-    let t0 = Instant::now();
-    batch.clear();
-    batch.push(model.branches(), &model.preprocess(), image, leddar)?;
-    let l = model.run(batch)?;
-    let ms = t0.elapsed().as_secs_f64() * 1e3;
-    let logits = l.first().copied().unwrap_or([0.0, 0.0]);
-    let b = model.branches();
-    dump.inputs.push_normalized(
-        b,
-        b.uses_camera().then(|| batch.image()),
-        b.uses_leddar().then(|| batch.leddar()),
-    )?;
-    dump.logits.push(logits);
-    Ok((logits, ms))
 }
 
 fn frame(
@@ -131,19 +117,94 @@ fn frame(
     logits: [f32; 2],
     latency_ms: f64,
 ) -> Frame {
-    let p = Prediction::from_logits(curb_data::Label::Negative, logits, String::new());
     Frame {
         image,
         session,
         timestamp_ms,
-        class: p.predicted.as_str(),
-        p_positive: p.p_positive,
+        class: curb_data::contract::decide(logits).as_str(),
+        p_positive: curb_data::contract::p_positive(logits),
         logits,
         latency_ms,
     }
 }
 
-fn single(model: &mut OnnxModel, args: &Args, dump: &mut Dump) -> anyhow::Result<Vec<Frame>> {
+/// Prints frames as they come: text lines, or one JSON document `{"frames": [...]}` written
+/// frame by frame (the same bytes `serde_json::to_string_pretty` gives for the whole document).
+struct Printer {
+    json: bool,
+    count: usize,
+    latencies_ms: Vec<f64>,
+}
+
+impl Printer {
+    fn new(json: bool) -> Self {
+        Printer {
+            json,
+            count: 0,
+            latencies_ms: Vec::new(),
+        }
+    }
+
+    fn frame(&mut self, f: &Frame) -> anyhow::Result<()> {
+        if self.json {
+            // Through a `Value`, as the whole document was: sorted keys, numbers as f64.
+            let body = serde_json::to_string_pretty(&serde_json::to_value(f)?)?;
+            let sep = if self.count == 0 {
+                "{\n  \"frames\": [\n"
+            } else {
+                ",\n"
+            };
+            out!("{sep}{}", indent(&body, "    "))?;
+        } else {
+            let id = match (&f.image, &f.session, f.timestamp_ms) {
+                (Some(i), _, _) => i.clone(),
+                (None, Some(s), Some(t)) => format!("{s}@{t}"),
+                _ => "frame".into(),
+            };
+            outln!(
+                "{id}  {:<8} p_positive {:.4}  logits [{:.4}, {:.4}]  {:.2} ms",
+                f.class,
+                f.p_positive,
+                f.logits[0],
+                f.logits[1],
+                f.latency_ms
+            )?;
+        }
+        self.count += 1;
+        self.latencies_ms.push(f.latency_ms);
+        Ok(())
+    }
+
+    fn finish(mut self, threads: usize) -> anyhow::Result<()> {
+        if self.json {
+            if self.count == 0 {
+                outln!("{{\n  \"frames\": []\n}}")?;
+            } else {
+                outln!("\n  ]\n}}")?;
+            }
+            return Ok(());
+        }
+        if self.count > 1 {
+            self.latencies_ms.sort_by(f64::total_cmp);
+            outln!(
+                "{} frames, latency median {:.2} ms (tract, {threads} thread(s))",
+                self.count,
+                self.latencies_ms[self.latencies_ms.len() / 2]
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// `text` with every line prefixed by `pad`.
+fn indent(text: &str, pad: &str) -> String {
+    text.lines()
+        .map(|l| format!("{pad}{l}"))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+fn single(model: &mut OnnxModel, args: &Args, dump: &mut Dump) -> anyhow::Result<Frame> {
     let b = model.branches();
     let image = match (&args.image, b.uses_camera()) {
         (Some(p), true) => Some(curb_data::preprocess::load_gray_frame(p)?),
@@ -163,40 +224,89 @@ fn single(model: &mut OnnxModel, args: &Args, dump: &mut Dump) -> anyhow::Result
         }
         _ => None,
     };
+    // Latency = preprocessing (normalization) + tract, not the image decode.
+    let t0 = Instant::now();
     let mut batch = Batch::new();
-    let (logits, ms) = predict_one(model, &mut batch, image.as_ref(), leddar.as_ref(), dump)?;
+    batch.push(b, &model.preprocess(), image.as_ref(), leddar.as_ref())?;
+    let l = model.run(&batch)?;
+    let ms = t0.elapsed().as_secs_f64() * 1e3;
+    let logits = l.first().copied().unwrap_or([0.0, 0.0]);
+    dump.add(b, &batch, &[logits]);
     let shown = args
         .image
         .as_deref()
         .filter(|_| b.uses_camera())
-        .map(display);
-    Ok(vec![frame(shown, None, None, logits, ms)])
+        .map(|p| p.display().to_string());
+    Ok(frame(shown, None, None, logits, ms))
 }
 
-fn display(p: &Path) -> String {
-    p.display().to_string()
-}
-
-fn dataset(model: &mut OnnxModel, dir: &Path, dump: &mut Dump) -> anyhow::Result<Vec<Frame>> {
+/// Every frame of a dataset through the evaluation path, one frame per tract run, printed as it
+/// is predicted.
+fn dataset(
+    model: &mut OnnxModel,
+    dir: &Path,
+    dump: Option<&mut Dump>,
+    printer: &mut Printer,
+) -> anyhow::Result<()> {
     let ds = Dataset::open(dir)?;
     let b = model.branches();
+    let chosen = eval::choose(
+        &ds,
+        b,
+        model.meta().run_split.as_ref(),
+        SplitChoice::All,
+        None,
+    )
+    .map_err(crate::eval::report_err)?;
+    let samples = &chosen.selection.samples;
+    let mut dump = dump;
+    let mut failure: Option<anyhow::Error> = None;
+    let mut observe = |done: BatchDone<'_>| -> eval::ObserverResult {
+        if let Some(d) = dump.as_deref_mut() {
+            let logits: Vec<[f32; 2]> = done.predictions.iter().filter_map(|p| p.logits).collect();
+            d.add(b, done.batch, &logits);
+        }
+        let ms = done.took.as_secs_f64() * 1e3 / done.indices.len().max(1) as f64;
+        for (&i, p) in done.indices.iter().zip(done.predictions) {
+            let s = &samples[i];
+            let image = s
+                .camera
+                .and_then(|c| ds.camera.as_ref()?.get(c))
+                .map(|r| r.path.display().to_string());
+            let f = frame(
+                image,
+                s.session.clone(),
+                s.timestamp_ms,
+                p.logits.unwrap_or([0.0, 0.0]),
+                ms,
+            );
+            if let Err(e) = printer.frame(&f) {
+                let msg = e.to_string();
+                failure = Some(e);
+                return Err(msg.into());
+            }
+        }
+        Ok(())
+    };
     let opts = EvalOptions {
-        split: SplitSel::All,
+        batch_size: 1,
+        worst_errors: 0,
         ..EvalOptions::default()
     };
-    let samples = eval::select_samples(&ds, b, &opts)?;
-    let mut batch = Batch::new();
-    let mut out = Vec::with_capacity(samples.len());
-    for s in &samples {
-        let (img, led) = eval::sample_inputs(&ds, s, b)?;
-        let (logits, ms) = predict_one(model, &mut batch, img.as_ref(), led.as_ref(), dump)?;
-        let image = s
-            .camera
-            .and_then(|i| ds.camera.as_ref()?.get(i))
-            .map(|r| r.path.display().to_string());
-        out.push(frame(image, s.session.clone(), s.timestamp_ms, logits, ms));
+    let res = eval::run(
+        model,
+        &ds,
+        samples,
+        &chosen.indices,
+        None,
+        &opts,
+        Some(&mut observe),
+    );
+    match (res, failure) {
+        (_, Some(e)) => Err(e),
+        (Err(e), None) => Err(crate::eval::report_err(e)),
+        (Ok(_), None) => Ok(()),
     }
-    Ok(out)
 }
 
 /// Run the command.
@@ -210,46 +320,66 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
     )
     .map_err(bad_input)?;
-    let mut dump = Dump::default();
-    let frames = match &args.data {
-        Some(dir) => dataset(&mut model, dir, &mut dump)?,
+    let mut dump = args.dump.as_ref().map(|_| Dump::default());
+    let mut printer = Printer::new(args.json);
+    match &args.data {
+        Some(dir) => dataset(&mut model, dir, dump.as_mut(), &mut printer)?,
         None => {
             if args.image.is_none() && args.leddar.is_none() {
                 return Err(bad_input(anyhow::anyhow!(
                     "give --image PATH and/or --leddar d1,…,d16, or --data DIR"
                 )));
             }
-            single(&mut model, &args, &mut dump)?
+            let mut d = Dump::default();
+            let f = single(&mut model, &args, &mut d)?;
+            if dump.is_some() {
+                dump = Some(d);
+            }
+            printer.frame(&f)?;
         }
-    };
-    if let Some(p) = &args.dump {
-        dump.write(p)?;
     }
-    if args.json {
-        let doc = serde_json::json!({ "frames": frames });
-        println!("{}", serde_json::to_string_pretty(&doc)?);
-        return Ok(());
-    }
-    for f in &frames {
-        let id = match (&f.image, &f.session, f.timestamp_ms) {
-            (Some(i), _, _) => i.clone(),
-            (None, Some(s), Some(t)) => format!("{s}@{t}"),
-            _ => "frame".into(),
-        };
-        println!(
-            "{id}  {:<8} p_positive {:.4}  logits [{:.4}, {:.4}]  {:.2} ms",
-            f.class, f.p_positive, f.logits[0], f.logits[1], f.latency_ms
-        );
-    }
-    if frames.len() > 1 {
-        let mut ms: Vec<f64> = frames.iter().map(|f| f.latency_ms).collect();
-        ms.sort_by(f64::total_cmp);
-        println!(
-            "{} frames, latency median {:.2} ms (tract, {} thread(s))",
-            frames.len(),
-            ms[ms.len() / 2],
-            model.threads()
-        );
+    printer.finish(model.threads())?;
+    if let (Some(p), Some(d)) = (&args.dump, &dump) {
+        d.write(p)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn streamed_json_is_what_serde_writes_for_the_whole_document() {
+        let frames: Vec<Frame> = (0..3)
+            .map(|i| {
+                frame(
+                    Some(format!("f{i}.png")),
+                    None,
+                    Some(i),
+                    [0.1, i as f32],
+                    1.5,
+                )
+            })
+            .collect();
+        let whole = serde_json::to_string_pretty(&serde_json::json!({ "frames": frames })).unwrap();
+        let mut streamed = String::new();
+        for (k, f) in frames.iter().enumerate() {
+            let sep = if k == 0 {
+                "{\n  \"frames\": [\n"
+            } else {
+                ",\n"
+            };
+            streamed.push_str(sep);
+            let v = serde_json::to_value(f).unwrap();
+            streamed.push_str(&indent(&serde_json::to_string_pretty(&v).unwrap(), "    "));
+        }
+        streamed.push_str("\n  ]\n}");
+        assert_eq!(streamed, whole);
+        let empty: Vec<Frame> = Vec::new();
+        assert_eq!(
+            serde_json::to_string_pretty(&serde_json::json!({ "frames": empty })).unwrap(),
+            "{\n  \"frames\": []\n}"
+        );
+    }
 }

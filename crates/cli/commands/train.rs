@@ -182,7 +182,7 @@ impl Observer for CliObserver {
         }
         eprintln!(
             "{}epoch {:>3} [{}] {:>7.1}s  train loss {:.4} acc {:.4}  val loss {:.4} acc {:.4} \
-             P/R pos {:.4}/{:.4}  lr {:.2e}{}",
+             P/R pos {}/{}  lr {:.2e}{}",
             self.prefix,
             r.epoch,
             r.stage,
@@ -191,8 +191,8 @@ impl Observer for CliObserver {
             r.train_acc,
             r.val_loss,
             r.val_acc,
-            r.val_precision_pos,
-            r.val_recall_pos,
+            curb_report::metrics::fmt_metric(r.val_precision_pos),
+            curb_report::metrics::fmt_metric(r.val_recall_pos),
             r.lr,
             if best { "  *best" } else { "" }
         );
@@ -298,7 +298,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let outcome = curb_model::train::train(&cfg, &mut data, &run_dir, args.resume, &mut obs)
         .map_err(model_err)?;
     if let Some(r) = &outcome.best_report {
-        println!(
+        outln!(
             "best epoch {} (val loss {:.5})",
             outcome.best_epoch,
             outcome
@@ -306,12 +306,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .iter()
                 .find(|row| row.epoch == outcome.best_epoch)
                 .map_or(f64::NAN, |row| row.val_loss)
-        );
-        print!("{}", r.to_text());
+        )?;
+        out!("{}", r.to_text())?;
     }
     if !args.no_export {
         export_best(&run_dir);
     }
-    println!("results in {}", run_dir.display());
+    outln!("results in {}", run_dir.display())?;
     Ok(())
 }

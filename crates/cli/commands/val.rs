@@ -2,10 +2,10 @@
 //! through `crate::eval`, so the same frames give the same report whichever runtime ran them.
 use std::path::PathBuf;
 
-use curb_report::KOfN;
+use curb_report::eval::{EvalOptions, SplitChoice};
 
 use crate::bad_input;
-use crate::eval::{self, EvalOptions, SplitSel};
+use crate::eval::{self, ValOptions};
 
 /// Arguments of `curbfuse val`.
 #[derive(Debug, clap::Args)]
@@ -27,15 +27,17 @@ pub struct Args {
     /// session are positive; reports misses, false alarms per hour and the warning delay.
     #[arg(long, value_name = "K-of-N")]
     pub policy: Option<String>,
-    /// Which frames to evaluate.
-    #[arg(long, value_enum, default_value = "val")]
-    pub split: SplitSel,
-    /// Seed of the pairing draw and stratified split (use the training run's seed).
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    /// Which frames to evaluate: `auto` (the run's own val split on the dataset it was trained
+    /// on, every frame of any other dataset), `val`, `train` or `all`. The split uses the run's
+    /// own pairing, val fraction and seed, recorded in the checkpoint and the ONNX metadata.
+    #[arg(long, default_value = "auto")]
+    pub split: SplitChoice,
+    /// Seed of the pairing draw and stratified split (default: the run's own).
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// Frames per forward pass.
-    #[arg(long, default_value_t = 32)]
-    pub batch: usize,
+    #[arg(long, default_value_t = 32, alias = "batch")]
+    pub batch_size: usize,
     /// tract worker threads (ONNX models).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
@@ -49,46 +51,47 @@ pub struct Args {
 
 /// Run the command.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let policy = match &args.policy {
-        Some(p) => Some(p.parse::<KOfN>().map_err(bad_input)?),
-        None => None,
-    };
-    if args.batch == 0 {
-        return Err(bad_input(anyhow::anyhow!("--batch must be at least 1")));
+    let policy = eval::parse_policy(args.policy.as_deref())?;
+    if args.batch_size == 0 {
+        return Err(bad_input(anyhow::anyhow!(
+            "--batch-size must be at least 1"
+        )));
     }
-    let mut source = eval::open_model(&args.model, args.threads.max(1))?;
-    let opts = EvalOptions {
-        batch_size: args.batch,
+    let mut model = eval::open_model(&args.model, args.threads.max(1))?;
+    let opts = ValOptions {
         split: args.split,
         seed: args.seed,
-        pairing: None,
-        policy,
-        frame_period_ms: args.frame_period_ms,
+        eval: EvalOptions {
+            batch_size: args.batch_size,
+            policy,
+            frame_period_ms: args.frame_period_ms,
+            ..EvalOptions::default()
+        },
     };
-    let ev = eval::evaluate_dataset(source.as_mut(), &args.data, &opts)?;
-    println!(
+    let v = eval::evaluate_dataset(&mut model, &args.data, &opts)?;
+    outln!(
         "{} ({}, {} model) on {}",
         args.model.display(),
-        ev.runtime,
-        source.branches(),
+        v.eval.runtime,
+        model.source.branches(),
         args.data.display()
-    );
-    print!("{}", ev.to_text());
+    )?;
+    out!("{}", v.to_text())?;
     if let Some(j) = &args.json {
-        eval::write_json(&ev, j)?;
-        println!("report written to {}", j.display());
+        eval::write_json(&v, j)?;
+        outln!("report written to {}", j.display())?;
     }
     if let Some(p) = &args.predictions {
-        eval::write_predictions(&ev, p)?;
-        println!(
+        eval::write_predictions(&v.eval, p)?;
+        outln!(
             "{} predictions written to {}",
-            ev.predictions.len(),
+            v.eval.predictions.len(),
             p.display()
-        );
+        )?;
     }
     if let Some(dir) = &args.out {
-        for f in eval::write_plots(&ev, dir)? {
-            println!("wrote {}", f.display());
+        for f in eval::write_plots(&v.eval, dir)? {
+            outln!("wrote {}", f.display())?;
         }
     }
     Ok(())

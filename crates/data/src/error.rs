@@ -36,6 +36,20 @@ pub enum Error {
         /// What is wrong.
         message: String,
     },
+    /// A model's contract metadata (`metadata_props` or `model.json`) is missing a key or does
+    /// not match the model I/O contract.
+    #[error("{path}: metadata `{key}`: {message}")]
+    Metadata {
+        /// The model file (or sidecar).
+        path: PathBuf,
+        /// The metadata key.
+        key: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A frame given to a model lacks an input the model needs, or has the wrong size.
+    #[error("{0}")]
+    Frame(String),
     /// An image that cannot be decoded or has a zero dimension.
     #[error("{path}: bad image: {message}")]
     Image {

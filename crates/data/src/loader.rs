@@ -8,22 +8,138 @@ use rayon::prelude::*;
 
 use crate::augment::AugmentConfig;
 use crate::cache::FrameCache;
+use crate::contract::Branches;
 use crate::error::{Error, Result};
 use crate::pairing::Sample;
-use crate::preprocess::{IMAGE_PIXELS, N_CHANNELS, Preprocess, load_gray_frame};
+use crate::preprocess::{GrayFrame, IMAGE_PIXELS, N_CHANNELS, Preprocess, load_gray_frame};
 use crate::read::Dataset;
+use crate::spec::LeddarDistances;
 
-/// One batch in the model's input layout.
+/// One batch in the model I/O contract's layout, the one every runtime reads (burn in training,
+/// tract on the device).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Batch {
     /// `[n, 1, 225, 225]` row-major normalized images (empty when camera inputs are off).
     pub images: Vec<f32>,
     /// `[n, 16]` normalized Leddar inputs (empty when Leddar inputs are off).
     pub leddar: Vec<f32>,
-    /// Class index per sample (negative 0, positive 1).
+    /// Class index per sample (negative 0, positive 1); empty for frames without a truth
+    /// (built with [`Batch::push`]).
     pub labels: Vec<usize>,
     /// Number of samples.
     pub n: usize,
+}
+
+impl Batch {
+    /// An empty batch.
+    pub fn new() -> Self {
+        Batch::default()
+    }
+
+    /// Frames in the batch.
+    pub fn len(&self) -> usize {
+        self.n
+    }
+
+    /// True when the batch holds no frame.
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// Remove every frame (keeps the allocations).
+    pub fn clear(&mut self) {
+        self.n = 0;
+        self.images.clear();
+        self.leddar.clear();
+        self.labels.clear();
+    }
+
+    /// Append one frame without a truth label, preprocessing it with `pre` (the one
+    /// implementation). A branch the model does not use may be `None`; one it uses must be given.
+    pub fn push(
+        &mut self,
+        branches: Branches,
+        pre: &Preprocess,
+        image: Option<&GrayFrame>,
+        leddar: Option<&LeddarDistances>,
+    ) -> Result<()> {
+        let image = if branches.uses_camera() {
+            let frame = image.ok_or_else(|| {
+                Error::Frame(format!("a {branches} model needs a camera image per frame"))
+            })?;
+            if frame.0.len() != IMAGE_PIXELS {
+                return Err(Error::Frame(format!(
+                    "gray frame has {} pixels, expected 225×225 = {IMAGE_PIXELS}",
+                    frame.0.len()
+                )));
+            }
+            Some(frame)
+        } else {
+            None
+        };
+        let leddar = if branches.uses_leddar() {
+            Some(leddar.ok_or_else(|| {
+                Error::Frame(format!(
+                    "a {branches} model needs 16 Leddar distances per frame"
+                ))
+            })?)
+        } else {
+            None
+        };
+        if let Some(frame) = image {
+            let start = self.images.len();
+            self.images.resize(start + IMAGE_PIXELS, 0.0);
+            pre.image
+                .normalize_into(&frame.0, &mut self.images[start..]);
+        }
+        if let Some(d) = leddar {
+            self.leddar.extend_from_slice(&pre.leddar.apply(d));
+        }
+        self.n += 1;
+        Ok(())
+    }
+
+    /// Append one frame whose inputs are already normalized (`image` 225·225 values, `leddar`
+    /// 16 values); for tests and tools that feed raw tensors.
+    pub fn push_normalized(
+        &mut self,
+        branches: Branches,
+        image: Option<&[f32]>,
+        leddar: Option<&[f32]>,
+    ) -> Result<()> {
+        let image = match (branches.uses_camera(), image) {
+            (false, _) => None,
+            (true, Some(v)) if v.len() == IMAGE_PIXELS => Some(v),
+            (true, _) => {
+                return Err(Error::Frame(format!(
+                    "normalized image must have {IMAGE_PIXELS} values"
+                )));
+            }
+        };
+        let leddar = match (branches.uses_leddar(), leddar) {
+            (false, _) => None,
+            (true, Some(v)) if v.len() == N_CHANNELS => Some(v),
+            (true, _) => {
+                return Err(Error::Frame(format!(
+                    "normalized leddar must have {N_CHANNELS} values"
+                )));
+            }
+        };
+        self.images.extend_from_slice(image.unwrap_or(&[]));
+        self.leddar.extend_from_slice(leddar.unwrap_or(&[]));
+        self.n += 1;
+        Ok(())
+    }
+
+    /// The normalized image values, `[n, 1, 225, 225]` row-major (empty without a camera branch).
+    pub fn image(&self) -> &[f32] {
+        &self.images
+    }
+
+    /// The normalized Leddar values, `[n, 16]` (empty without a Leddar branch).
+    pub fn leddar(&self) -> &[f32] {
+        &self.leddar
+    }
 }
 
 /// Which model inputs to fill; an input that is off is left empty (the model has no such

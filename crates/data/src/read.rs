@@ -37,6 +37,29 @@ pub struct Dataset {
 }
 
 impl Dataset {
+    /// A content fingerprint of the dataset: its name and every camera and Leddar record
+    /// (paths, labels, sessions, timestamps, split column, distances), hashed with 64-bit FNV-1a.
+    /// Two datasets with the same fingerprint hold the same frames in the same order, wherever
+    /// they lie; a run records it to recognize its own dataset later.
+    pub fn fingerprint(&self) -> String {
+        let mut h = Fnv1a::default();
+        h.bytes(self.meta.name.as_bytes());
+        let cam = self.camera.as_deref().unwrap_or(&[]);
+        let led = self.leddar.as_deref().unwrap_or(&[]);
+        for c in cam {
+            h.bytes(c.path.to_string_lossy().as_bytes());
+            h.common(c.label, c.session.as_deref(), c.timestamp_ms, c.split);
+        }
+        h.bytes(b"leddar");
+        for l in led {
+            h.common(l.label, l.session.as_deref(), l.timestamp_ms, l.split);
+            for d in &l.distances {
+                h.bytes(&d.map_or(u32::MAX, f32::to_bits).to_le_bytes());
+            }
+        }
+        format!("fnv1a64:{:016x}:{}c{}l", h.0, cam.len(), led.len())
+    }
+
     /// Read and validate the dataset at `root` (does not decode images; see
     /// [`Dataset::verify_images`]).
     pub fn open(root: &Path) -> Result<Self> {
@@ -1162,5 +1185,40 @@ mod tests {
         assert_eq!(ds.leddar.map(|l| l.len()), Some(2));
         assert!(ds.camera.is_none());
         Ok(())
+    }
+}
+
+/// 64-bit FNV-1a over a canonical byte stream (stable across platforms and Rust versions).
+struct Fnv1a(u64);
+
+impl Default for Fnv1a {
+    fn default() -> Self {
+        Fnv1a(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl Fnv1a {
+    fn bytes(&mut self, b: &[u8]) {
+        for &x in b.iter().chain(&[0xff]) {
+            self.0 ^= u64::from(x);
+            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+
+    fn common(
+        &mut self,
+        label: Label,
+        session: Option<&str>,
+        ts: Option<i64>,
+        split: Option<Split>,
+    ) {
+        self.bytes(label.as_str().as_bytes());
+        self.bytes(session.unwrap_or("\u{0}").as_bytes());
+        self.bytes(&ts.map_or([0xfe; 8], i64::to_le_bytes));
+        self.bytes(match split {
+            Some(Split::Train) => b"train",
+            Some(Split::Val) => b"val",
+            None => b"-",
+        });
     }
 }

@@ -42,14 +42,33 @@ pub fn write_dataset_toml(root: &Path, meta: &DatasetToml) -> Result<()> {
     write_atomic(&path, text.as_bytes())
 }
 
-/// Write `bytes` to `path` through a temp file in the same directory, fsync, rename.
+/// Write `bytes` to `path` atomically, the one way every crate writes a result file: create the
+/// directory, write a temp file beside the target, fsync, rename, fsync the directory. A reader
+/// sees the old file or the new one, never half of one; a failed write leaves no temp file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let tmp = tmp_path(path);
-    let mut f = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
-    f.write_all(bytes).map_err(|e| Error::io(&tmp, e))?;
-    f.sync_all().map_err(|e| Error::io(&tmp, e))?;
-    drop(f);
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    let res = (|| -> std::io::Result<()> {
+        let mut f = File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        drop(f);
+        std::fs::rename(&tmp, path)?;
+        // Persist the rename itself.
+        if let Ok(d) = File::open(dir) {
+            let _ = d.sync_all();
+        }
+        Ok(())
+    })();
+    if let Err(e) = res {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(Error::io(path, e));
+    }
+    Ok(())
 }
 
 fn tmp_path(path: &Path) -> PathBuf {

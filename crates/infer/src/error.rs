@@ -24,16 +24,6 @@ pub enum Error {
         /// tract's message, with its context chain.
         message: String,
     },
-    /// A `metadata_props` entry is missing or does not match the model I/O contract.
-    #[error("{path}: metadata `{key}`: {message}")]
-    Metadata {
-        /// The model file (or sidecar).
-        path: PathBuf,
-        /// The metadata key.
-        key: String,
-        /// What is wrong.
-        message: String,
-    },
     /// The graph's inputs or outputs do not match the contract (names, ranks, shapes).
     #[error("{path}: {message}")]
     Contract {
@@ -53,7 +43,7 @@ pub enum Error {
         /// tract's message.
         message: String,
     },
-    /// A preprocessing error from curb-data (bad image, …).
+    /// A curb-data error: bad contract metadata, a bad image, a frame lacking an input.
     #[error(transparent)]
     Data(#[from] curb_data::Error),
 }

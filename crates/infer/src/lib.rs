@@ -13,9 +13,11 @@
 //! ```
 
 pub mod error;
-pub mod meta;
 pub mod runtime;
 
+/// The model I/O contract lives in curb-data (shared with training and export); re-exported here
+/// for device code that only needs this crate.
+pub use curb_data::contract::{self as meta, Branches, MODEL_IO_VERSION, ModelMeta};
+pub use curb_data::loader::Batch;
 pub use error::{Error, Result};
-pub use meta::{Branches, MODEL_IO_VERSION, ModelMeta};
-pub use runtime::{Batch, InferOptions, NodeTime, OnnxModel};
+pub use runtime::{InferOptions, NodeTime, OnnxModel};

@@ -13,7 +13,8 @@ use tract_onnx::prelude::{
 };
 
 use crate::error::{Error, Result};
-use crate::meta::{BATCH_DIM, Branches, IMAGE_INPUT, LOGITS_OUTPUT, ModelMeta};
+use curb_data::Batch;
+use curb_data::contract::{BATCH_DIM, Branches, IMAGE_INPUT, LOGITS_OUTPUT, ModelMeta};
 
 /// How to run a model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -55,116 +56,6 @@ pub struct NodeTime {
 enum InputKind {
     Image,
     Leddar,
-}
-
-/// Model inputs for `n` frames, already preprocessed, in the contract's layout: `image`
-/// `[n, 1, 225, 225]` row-major, `leddar` `[n, 16]`.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Batch {
-    n: usize,
-    image: Vec<f32>,
-    leddar: Vec<f32>,
-}
-
-impl Batch {
-    /// An empty batch.
-    pub fn new() -> Self {
-        Batch::default()
-    }
-
-    /// Frames in the batch.
-    pub fn len(&self) -> usize {
-        self.n
-    }
-
-    /// True when the batch holds no frame.
-    pub fn is_empty(&self) -> bool {
-        self.n == 0
-    }
-
-    /// Remove every frame (keeps the allocation).
-    pub fn clear(&mut self) {
-        self.n = 0;
-        self.image.clear();
-        self.leddar.clear();
-    }
-
-    /// Append one frame, preprocessing it with `pre` (curb-data's one implementation). A
-    /// branch the model does not use may be `None`; a branch it uses must be given.
-    pub fn push(
-        &mut self,
-        branches: Branches,
-        pre: &Preprocess,
-        image: Option<&GrayFrame>,
-        leddar: Option<&LeddarDistances>,
-    ) -> Result<()> {
-        if branches.uses_camera() {
-            let frame = image.ok_or_else(|| {
-                Error::Input(format!("a {branches} model needs a camera image per frame"))
-            })?;
-            if frame.0.len() != IMAGE_PIXELS {
-                return Err(Error::Input(format!(
-                    "gray frame has {} pixels, expected 225×225 = {IMAGE_PIXELS}",
-                    frame.0.len()
-                )));
-            }
-            let start = self.image.len();
-            self.image.resize(start + IMAGE_PIXELS, 0.0);
-            pre.image.normalize_into(&frame.0, &mut self.image[start..]);
-        }
-        if branches.uses_leddar() {
-            let d = leddar.ok_or_else(|| {
-                Error::Input(format!(
-                    "a {branches} model needs 16 Leddar distances per frame"
-                ))
-            })?;
-            self.leddar.extend_from_slice(&pre.leddar.apply(d));
-        }
-        self.n += 1;
-        Ok(())
-    }
-
-    /// Append one frame whose inputs are already normalized (`image` 225·225 values, `leddar`
-    /// 16 values); for tests and tools that feed raw tensors.
-    pub fn push_normalized(
-        &mut self,
-        branches: Branches,
-        image: Option<&[f32]>,
-        leddar: Option<&[f32]>,
-    ) -> Result<()> {
-        if branches.uses_camera() {
-            match image {
-                Some(v) if v.len() == IMAGE_PIXELS => self.image.extend_from_slice(v),
-                _ => {
-                    return Err(Error::Input(format!(
-                        "normalized image must have {IMAGE_PIXELS} values"
-                    )));
-                }
-            }
-        }
-        if branches.uses_leddar() {
-            match leddar {
-                Some(v) if v.len() == N_CHANNELS => self.leddar.extend_from_slice(v),
-                _ => {
-                    return Err(Error::Input(format!(
-                        "normalized leddar must have {N_CHANNELS} values"
-                    )));
-                }
-            }
-        }
-        self.n += 1;
-        Ok(())
-    }
-
-    /// The normalized image values, `[n, 1, 225, 225]` row-major (empty for Leddar-only).
-    pub fn image(&self) -> &[f32] {
-        &self.image
-    }
-
-    /// The normalized Leddar values, `[n, 16]` (empty for camera-only).
-    pub fn leddar(&self) -> &[f32] {
-        &self.leddar
-    }
 }
 
 /// An exported model, checked against the contract and optimized once, ready to run.
@@ -466,9 +357,21 @@ impl OnnxModel {
         let mut values = tvec![];
         for kind in &self.inputs {
             let (src, per, shape): (&[f32], usize, Vec<usize>) = match kind {
-                InputKind::Image => (&batch.image, IMAGE_PIXELS, vec![padded, 1, 225, 225]),
+                InputKind::Image => (&batch.images, IMAGE_PIXELS, vec![padded, 1, 225, 225]),
                 InputKind::Leddar => (&batch.leddar, N_CHANNELS, vec![padded, N_CHANNELS]),
             };
+            if src.len() < (start + len) * per {
+                return Err(Error::Input(format!(
+                    "the batch holds {} values of input `{}` for {} frames, the model needs {per} \
+                     a frame",
+                    src.len(),
+                    match kind {
+                        InputKind::Image => IMAGE_INPUT,
+                        InputKind::Leddar => curb_data::contract::LEDDAR_INPUT,
+                    },
+                    batch.n
+                )));
+            }
             let slice = &src[start * per..(start + len) * per];
             let t = if padded == len {
                 TractTensor::from_shape(&shape, slice)
@@ -513,5 +416,23 @@ impl OnnxModel {
         }
         out.extend(flat.chunks_exact(2).take(len).map(|c| [c[0], c[1]]));
         Ok(())
+    }
+}
+
+impl curb_report::LogitsSource for OnnxModel {
+    fn branches(&self) -> Branches {
+        OnnxModel::branches(self)
+    }
+    fn preprocess(&self) -> Preprocess {
+        OnnxModel::preprocess(self)
+    }
+    fn logits(
+        &mut self,
+        batch: &Batch,
+    ) -> std::result::Result<Vec<[f32; 2]>, curb_report::eval::SourceError> {
+        Ok(self.run(batch)?)
+    }
+    fn runtime(&self) -> &'static str {
+        "tract"
     }
 }

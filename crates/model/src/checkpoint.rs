@@ -7,7 +7,6 @@
 //!
 //! Layout: `CURBCKPT` (8 bytes) · format version u32 LE · header length u64 LE · header JSON ·
 //! then each section's bytes in header order (lengths in the header).
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use burn::module::Module;
@@ -58,6 +57,10 @@ pub struct Header {
     pub run_id: String,
     /// Training progress when written.
     pub progress: Progress,
+    /// The run's pairing and split settings and dataset fingerprint (absent in checkpoints of
+    /// older versions): what `val` needs to evaluate the run's own val frames.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub run_split: Option<curb_data::RunSplit>,
     /// Section names and byte lengths, in file order.
     pub sections: Vec<(String, u64)>,
 }
@@ -156,7 +159,7 @@ impl Checkpoint {
 
     /// Write atomically: temp file beside `path`, fsync, rename, fsync the directory.
     pub fn write(&self, path: &Path) -> Result<()> {
-        atomic_write(path, &self.to_bytes()?)
+        Ok(curb_data::write::write_atomic(path, &self.to_bytes()?)?)
     }
 
     /// Load the model section into a freshly built network on `device`. A record that does not
@@ -209,37 +212,6 @@ pub fn load_record_into(net: FusionNet, bytes: &[u8], path: &Path) -> Result<Fus
     })
 }
 
-/// Write `data` to `path` atomically (temp file in the same directory, fsync, rename, fsync dir).
-pub fn atomic_write(path: &Path, data: &[u8]) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "file".into());
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let res = (|| -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(data)?;
-        f.sync_all()?;
-        drop(f);
-        std::fs::rename(&tmp, path)?;
-        // Persist the rename itself.
-        if let Ok(d) = std::fs::File::open(dir) {
-            let _ = d.sync_all();
-        }
-        Ok(())
-    })();
-    if let Err(e) = res {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(Error::io(path, e));
-    }
-    Ok(())
-}
-
 /// Resolve a user-given model path: a checkpoint file, `…/weights/best` (extension added), or a
 /// run directory (→ `weights/best.ckpt`).
 pub fn resolve(path: &Path) -> PathBuf {
@@ -275,6 +247,7 @@ mod tests {
             run_config: String::new(),
             run_id: "t".into(),
             progress: Progress::default(),
+            run_split: None,
             sections: vec![],
         }
     }

@@ -2,6 +2,7 @@
 //! preprocess (curb-data's one implementation), and assemble `[N,1,225,225]` / `[N,16]` buffers.
 use std::path::Path;
 
+use curb_data::contract::RunSplit;
 use curb_data::loader::{Inputs, Loader};
 use curb_data::{AugmentConfig, Dataset, FrameCache, Label, PairingMode, Sample, Split};
 
@@ -38,8 +39,9 @@ pub struct Prepared {
     augment: Option<AugmentConfig>,
     /// Seed of the augmentation draws.
     seed: u64,
-    /// By-label pairing re-draws the Leddar partners each epoch.
-    val_fraction: f64,
+    /// The pairing and split settings, with the dataset's fingerprint (recorded in checkpoints
+    /// and exports so that evaluation selects the same frames).
+    pub run_split: RunSplit,
     /// Non-fatal findings (pairing, split, class balance).
     pub warnings: Vec<String>,
 }
@@ -96,40 +98,18 @@ impl Prepared {
             )));
         }
         let mode = pairing_mode(cfg, &ds);
-        let pairing = curb_data::pairing::pair_with(
-            &ds,
-            mode,
-            curb_data::pairing::PairOptions {
-                seed: cfg.train.seed,
-                val_fraction: cfg.data.val_fraction,
-            },
-        )?;
+        let settings = RunSplit {
+            pairing: mode,
+            // Fusion needs both members; a sample without a partner cannot be used.
+            both_streams: branches == Branches::Fusion,
+            val_fraction: cfg.data.val_fraction,
+            seed: cfg.train.seed,
+            dataset: ds.fingerprint(),
+        };
+        let selection = curb_data::selection::select(&ds, &settings)?;
         let mut warnings = ds.warnings.clone();
-        warnings.extend(pairing.warnings.iter().cloned());
-        let mut samples = pairing.samples;
-        // Fusion needs both members; a sample without a partner cannot be used.
-        if branches == Branches::Fusion {
-            let before = samples.len();
-            samples.retain(|s| s.camera.is_some() && s.leddar.is_some());
-            if samples.len() < before {
-                warnings.push(format!(
-                    "{} samples without a partner dropped",
-                    before - samples.len()
-                ));
-            }
-        }
-        if samples.is_empty() {
-            return Err(Error::Data(format!(
-                "{}: no samples after pairing ({mode})",
-                ds.root.display()
-            )));
-        }
-        let report =
-            curb_data::split::split_report(&samples, cfg.data.val_fraction, cfg.train.seed);
-        warnings.extend(report.warnings.iter().cloned());
-        for (s, sp) in samples.iter_mut().zip(&report.splits) {
-            s.split = Some(*sp);
-        }
+        warnings.extend(selection.warnings.iter().cloned());
+        let samples = selection.samples;
         let train: Vec<usize> = (0..samples.len())
             .filter(|&i| samples[i].split == Some(Split::Train))
             .collect();
@@ -151,7 +131,7 @@ impl Prepared {
         for label in [Label::Negative, Label::Positive] {
             if !val.iter().any(|&i| samples[i].label == label) {
                 warnings.push(format!(
-                    "val has no {label} frame: its precision/recall are 0 and the metrics are not meaningful"
+                    "val has no {label} frame: its recall is undefined and the metrics are not meaningful"
                 ));
             }
             if !train.iter().any(|&i| samples[i].label == label) {
@@ -177,7 +157,7 @@ impl Prepared {
             preprocess: cfg.preprocess,
             augment: Some(cfg.augment).filter(|a| a.enabled && branches.uses_camera()),
             seed: cfg.train.seed,
-            val_fraction: cfg.data.val_fraction,
+            run_split: settings,
             warnings,
         })
     }
@@ -195,7 +175,7 @@ impl Prepared {
             &mut self.samples,
             &self.ds,
             s,
-            self.val_fraction,
+            self.run_split.val_fraction,
         )?;
         Ok(())
     }
@@ -218,28 +198,9 @@ impl Prepared {
         Some(out)
     }
 
-    /// The raw Leddar distances of a sample (metres), if it has them.
-    pub fn leddar_distances(&self, sample: usize) -> Option<curb_data::LeddarDistances> {
-        let l = self.samples[sample].leddar?;
-        self.ds
-            .leddar
-            .as_ref()
-            .and_then(|v| v.get(l))
-            .map(|r| r.distances)
-    }
-
-    /// A human-readable id of a sample (image path, or `session@timestamp`).
-    pub fn sample_id(&self, sample: usize) -> String {
-        let s = &self.samples[sample];
-        if let (Some(c), Some(cam)) = (s.camera, self.ds.camera.as_ref())
-            && let Some(r) = cam.get(c)
-        {
-            return r.path.display().to_string();
-        }
-        match (&s.session, s.timestamp_ms) {
-            (Some(ss), Some(t)) => format!("{ss}@{t}"),
-            _ => format!("sample {sample}"),
-        }
+    /// The decoded-frame cache (None when the model has no camera branch).
+    pub fn cache(&self) -> Option<&FrameCache> {
+        self.cache.as_ref()
     }
 
     /// The batches of one pass through curb-data's loader, checked once for the whole pass.

@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 
 use burn::prelude::*;
 use burn_onnx::export::{AxisSpec, InputSpec, OnnxExporter};
-use curb_infer::meta::{BATCH_DIM, LOGITS_OUTPUT, ModelMeta};
+use curb_data::contract::{BATCH_DIM, LOGITS_OUTPUT, ModelMeta};
 use onnx_ir::{Message, ModelProto};
 
 use crate::error::{Error, Result};
@@ -129,14 +129,15 @@ pub fn export_trained(trained: &Trained, out: &Path, curbfuse_version: &str) -> 
         trained.preprocess,
         trained.branches(),
         &run_id,
-    );
+    )
+    .with_run_split(trained.header.run_split.clone());
     let exported = export_onnx(&trained.model, &meta, &trained.device)?;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
-    crate::checkpoint::atomic_write(out, &exported.bytes)?;
+    curb_data::write::write_atomic(out, &exported.bytes)?;
     let side = sidecar_path(out);
-    crate::checkpoint::atomic_write(&side, exported.meta.to_json().as_bytes())?;
+    curb_data::write::write_atomic(&side, exported.meta.to_json().as_bytes())?;
     Ok(exported)
 }
 
@@ -377,7 +378,7 @@ mod tests {
             }
             assert!(g.value_info.is_empty());
             let keys: Vec<&str> = m.metadata_props.iter().map(|e| e.key.as_str()).collect();
-            for k in curb_infer::meta::KEYS {
+            for k in curb_data::contract::KEYS {
                 assert!(keys.contains(&k), "{b}: missing {k}");
             }
         }

@@ -7,12 +7,13 @@
 //! - [`config`]: [`TrainConfig`], the TOML training config (defaults, unknown keys refused).
 //! - [`ema`]: the moving average of the weights that validation, `best` and the export use.
 //! - [`data`]: dataset → samples → batches through curb-data.
-//! - [`train`]: the training loop and the run directory.
+//! - [`train`]: the training loop and the run directory; validation goes through curb-report's
+//!   one evaluation path ([`curb_report::eval`]).
 //! - [`trained`]: [`Trained`] loads a checkpoint for evaluation and export.
 //!
-//! Backend: burn-flex (pure-Rust CPU, multi-threaded through rayon's global pool) by default.
-//! burn's `cuda` and `wgpu` backends can be enabled with this crate's features of the same names
-//! (not built in CI).
+//! The model I/O contract (tensor names, [`Branches`], metadata) comes from curb-data, so this
+//! crate does not depend on the tract runtime. Backend: burn-flex (pure-Rust CPU, multi-threaded
+//! through rayon's global pool), the only one this crate builds.
 
 pub mod bench;
 pub mod checkpoint;

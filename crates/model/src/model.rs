@@ -21,7 +21,7 @@ pub const N_CLASSES: usize = 2;
 
 /// Which sensor branches feed the head (curb-infer's definition, shared with the device runtime
 /// and the model contract).
-pub use curb_infer::Branches;
+pub use curb_data::Branches;
 
 /// FusionNet architecture. | Name | Default | Purpose |
 /// |---|---|---|

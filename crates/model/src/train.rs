@@ -16,8 +16,9 @@ use burn::nn::loss::CrossEntropyLossConfig;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use burn::tensor::Bytes;
-use curb_data::Label;
-use curb_report::{Prediction, Report};
+use curb_data::{Branches, Label, Preprocess};
+use curb_report::Report;
+use curb_report::eval::{self, EvalOptions, Evaluation, LogitsSource, SourceError};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -53,26 +54,27 @@ pub struct EpochRow {
     /// Val accuracy.
     pub val_acc: f64,
     /// Val precision of `positive`.
-    pub val_precision_pos: f64,
+    pub val_precision_pos: Option<f64>,
     /// Val recall of `positive`.
-    pub val_recall_pos: f64,
+    pub val_recall_pos: Option<f64>,
     /// Val F1 of `positive`.
-    pub val_f1_pos: f64,
+    pub val_f1_pos: Option<f64>,
     /// Val precision of `negative`.
-    pub val_precision_neg: f64,
+    pub val_precision_neg: Option<f64>,
     /// Val recall of `negative`.
-    pub val_recall_neg: f64,
+    pub val_recall_neg: Option<f64>,
     /// Val F1 of `negative`.
-    pub val_f1_neg: f64,
+    pub val_f1_neg: Option<f64>,
     /// Learning rate at the epoch's last step.
     pub lr: f64,
 }
 
 impl EpochRow {
-    /// The CSV line (no newline).
+    /// The CSV line (no newline); an undefined metric (a class absent from val) is an empty cell.
     pub fn to_csv(&self) -> String {
+        let m = |v: Option<f64>| v.map_or_else(String::new, |x| format!("{x:.6}"));
         format!(
-            "{},{:.3},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6e}",
+            "{},{:.3},{},{:.6},{:.6},{:.6},{:.6},{},{},{},{},{},{},{:.6e}",
             self.epoch,
             self.time_s,
             self.stage,
@@ -80,12 +82,12 @@ impl EpochRow {
             self.train_acc,
             self.val_loss,
             self.val_acc,
-            self.val_precision_pos,
-            self.val_recall_pos,
-            self.val_f1_pos,
-            self.val_precision_neg,
-            self.val_recall_neg,
-            self.val_f1_neg,
+            m(self.val_precision_pos),
+            m(self.val_recall_pos),
+            m(self.val_f1_pos),
+            m(self.val_precision_neg),
+            m(self.val_recall_neg),
+            m(self.val_f1_neg),
             self.lr
         )
     }
@@ -222,7 +224,7 @@ pub fn batch_tensors(
         Tensor::<2>::from_data(TensorData::new(b.leddar.clone(), [b.n, N_CHANNELS]), device)
     });
     let labels: Vec<i64> = b.labels.iter().map(|&l| l as i64).collect();
-    let y = Tensor::<1, Int>::from_data(TensorData::new(labels, [b.n]), device);
+    let y = Tensor::<1, Int>::from_data(TensorData::new(labels.clone(), [labels.len()]), device);
     (img, led, y)
 }
 
@@ -266,56 +268,63 @@ pub fn train_step(
     Ok((model, loss_v, correct))
 }
 
-/// Logits of `idx` with a validation-mode model (on the plain device).
-pub fn predict(
+/// A validation-mode network as a [`LogitsSource`] (on the plain device): training's
+/// validation goes through the one evaluation path like `val` does.
+pub struct ValSource<'a> {
+    /// The network, in validation mode.
+    pub model: &'a FusionNet,
+    /// The device it runs on.
+    pub device: &'a Device,
+    /// Its branches.
+    pub branches: Branches,
+    /// The preprocessing it is trained with.
+    pub preprocess: Preprocess,
+}
+
+impl LogitsSource for ValSource<'_> {
+    fn branches(&self) -> Branches {
+        self.branches
+    }
+    fn preprocess(&self) -> Preprocess {
+        self.preprocess
+    }
+    fn logits(&mut self, batch: &Batch) -> std::result::Result<Vec<[f32; 2]>, SourceError> {
+        let (img, led, _) = batch_tensors(batch, self.device);
+        let v = to_vec_f32(self.model.forward(img, led))?;
+        Ok(v.chunks_exact(2).map(|c| [c[0], c[1]]).collect())
+    }
+    fn runtime(&self) -> &'static str {
+        "burn"
+    }
+}
+
+/// Evaluate a validation-mode `model` on the samples `idx` of `data` (frames from its cache).
+pub fn evaluate_prepared(
     model: &FusionNet,
     data: &Prepared,
     idx: &[usize],
+    preprocess: Preprocess,
     device: &Device,
-) -> Result<Vec<[f32; 2]>> {
-    let mut out = Vec::with_capacity(idx.len());
-    let mut b = Batch::default();
-    let batches = data.batches(None)?;
-    for chunk in idx.chunks(VAL_CHUNK) {
-        batches.fill(chunk, &mut b)?;
-        let (img, led, _) = batch_tensors(&b, device);
-        let v = to_vec_f32(model.forward(img, led))?;
-        out.extend(v.chunks_exact(2).map(|c| [c[0], c[1]]));
-    }
-    Ok(out)
-}
-
-/// Mean softmax cross-entropy of logits against labels (f64, stable).
-pub fn mean_ce(logits: &[[f32; 2]], labels: &[usize]) -> f64 {
-    if logits.is_empty() {
-        return 0.0;
-    }
-    let s: f64 = logits
-        .iter()
-        .zip(labels)
-        .map(|(l, &y)| {
-            let (a, b) = (l[0] as f64, l[1] as f64);
-            let m = a.max(b);
-            let lse = m + ((a - m).exp() + (b - m).exp()).ln();
-            lse - if y == 0 { a } else { b }
-        })
-        .sum();
-    s / logits.len() as f64
-}
-
-/// Predictions (for curb-report) of `idx` from their logits, with session/timestamp/tags.
-pub fn predictions(data: &Prepared, idx: &[usize], logits: &[[f32; 2]]) -> Vec<Prediction> {
-    idx.iter()
-        .zip(logits)
-        .map(|(&i, l)| {
-            let s = &data.samples[i];
-            let mut p = Prediction::from_logits(s.label, *l, data.sample_id(i));
-            p.session = s.session.clone();
-            p.timestamp_ms = s.timestamp_ms;
-            p.tags = s.tags.clone();
-            p
-        })
-        .collect()
+) -> Result<Evaluation> {
+    let mut src = ValSource {
+        model,
+        device,
+        branches: model.branches(),
+        preprocess,
+    };
+    let opts = EvalOptions {
+        batch_size: VAL_CHUNK,
+        ..EvalOptions::default()
+    };
+    Ok(eval::run(
+        &mut src,
+        &data.ds,
+        &data.samples,
+        idx,
+        data.cache(),
+        &opts,
+        None,
+    )?)
 }
 
 /// Train according to `cfg` into `run_dir`. With `resume`, continue from its
@@ -394,7 +403,7 @@ pub fn train(
     } else {
         std::fs::create_dir_all(run_dir.join("weights"))
             .map_err(|e| Error::io(run_dir.join("weights"), e))?;
-        checkpoint::atomic_write(&paths.config(), cfg_text.as_bytes())?;
+        curb_data::write::write_atomic(&paths.config(), cfg_text.as_bytes())?;
         device.seed(cfg.train.seed);
         let model = net_cfg.init(&device);
         let ema = (cfg.train.ema_decay > 0.0).then(|| model.valid());
@@ -419,6 +428,7 @@ pub fn train(
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
+    let run_split = data.run_split.clone();
     let header = |progress: Progress| Header {
         format: "curbfuse-checkpoint".into(),
         writer_version: env!("CARGO_PKG_VERSION").into(),
@@ -428,6 +438,7 @@ pub fn train(
         run_config: cfg_text.clone(),
         run_id: run_id.clone(),
         progress,
+        run_split: Some(run_split.clone()),
         sections: vec![],
     };
 
@@ -438,11 +449,6 @@ pub fn train(
     let mut best_report: Option<Report> = None;
     let mut early_stopped = false;
     let mut batch = Batch::default();
-    let val_labels: Vec<usize> = data
-        .val
-        .iter()
-        .map(|&i| data.samples[i].label.index())
-        .collect();
 
     for epoch in progress.epoch..epochs {
         data.redraw(cfg.train.seed, epoch)?;
@@ -500,8 +506,8 @@ pub fn train(
         let vm = ema
             .as_ref()
             .map_or_else(|| model.valid(), |e| e.model.clone());
-        let logits = predict(&vm, data, &data.val, &plain)?;
-        let val_loss = mean_ce(&logits, &val_labels);
+        let ev = evaluate_prepared(&vm, data, &data.val, cfg.preprocess, &plain)?;
+        let val_loss = ev.mean_cross_entropy();
         if !val_loss.is_finite() {
             return Err(Error::NonFinite {
                 value: val_loss as f32,
@@ -510,8 +516,7 @@ pub fn train(
                 kept: paths.last(),
             });
         }
-        let preds = predictions(data, &data.val, &logits);
-        let report = curb_report::evaluate(&preds);
+        let report = ev.report.clone();
         let pos = report.class(Label::Positive);
         let neg = report.class(Label::Negative);
         let row = EpochRow {
@@ -550,7 +555,7 @@ pub fn train(
                 sections: vec![("model".into(), model_bytes.clone())],
             }
             .write(&paths.best())?;
-            write_best_artifacts(run_dir, data, &report, &preds, epoch + 1)?;
+            write_best_artifacts(run_dir, &ev, epoch + 1)?;
             best_report = Some(report);
         }
         let optim_bytes = optim
@@ -607,7 +612,7 @@ pub fn write_results(run_dir: &Path, rows: &[EpochRow]) -> Result<()> {
         s.push_str(&r.to_csv());
         s.push('\n');
     }
-    checkpoint::atomic_write(&run_dir.join("results.csv"), s.as_bytes())?;
+    curb_data::write::write_atomic(&run_dir.join("results.csv"), s.as_bytes())?;
     use curb_report::plots::{Curve, plot_curves};
     let curve = |name: &str, f: &dyn Fn(&EpochRow) -> f64| Curve {
         name: name.to_string(),
@@ -636,60 +641,16 @@ pub fn write_results(run_dir: &Path, rows: &[EpochRow]) -> Result<()> {
 }
 
 /// metrics.json (`{"epoch", …Report}`), confusion_matrix.png and val_errors.png of an epoch.
-pub fn write_best_artifacts(
-    run_dir: &Path,
-    data: &Prepared,
-    report: &Report,
-    preds: &[Prediction],
-    epoch: usize,
-) -> Result<()> {
-    let mut v =
-        serde_json::to_value(report).map_err(|e| Error::Internal(format!("metrics.json: {e}")))?;
+pub fn write_best_artifacts(run_dir: &Path, ev: &Evaluation, epoch: usize) -> Result<()> {
+    let mut v = serde_json::to_value(&ev.report)
+        .map_err(|e| Error::Internal(format!("metrics.json: {e}")))?;
     if let Some(o) = v.as_object_mut() {
         o.insert("epoch".into(), serde_json::Value::from(epoch));
     }
     let text = serde_json::to_string_pretty(&v)
         .map_err(|e| Error::Internal(format!("metrics.json: {e}")))?;
-    checkpoint::atomic_write(&run_dir.join("metrics.json"), text.as_bytes())?;
-    curb_report::plots::plot_confusion(&run_dir.join("confusion_matrix.png"), report)?;
-    let frames = worst_errors(data, &data.val, preds, 16);
-    curb_report::plots::plot_errors(&run_dir.join("val_errors.png"), &frames)?;
+    curb_data::write::write_atomic(&run_dir.join("metrics.json"), text.as_bytes())?;
+    curb_report::plots::plot_confusion(&run_dir.join("confusion_matrix.png"), &ev.report)?;
+    curb_report::plots::plot_errors(&run_dir.join("val_errors.png"), &ev.errors)?;
     Ok(())
-}
-
-/// The `k` most confidently wrong predictions of `idx` as error-grid frames.
-pub fn worst_errors(
-    data: &Prepared,
-    idx: &[usize],
-    preds: &[Prediction],
-    k: usize,
-) -> Vec<curb_report::plots::ErrorFrame> {
-    let mut wrong: Vec<(f32, usize, &Prediction)> = idx
-        .iter()
-        .zip(preds)
-        .filter(|(_, p)| p.predicted != p.truth)
-        .map(|(&i, p)| {
-            let conf = if p.truth == Label::Positive {
-                1.0 - p.p_positive
-            } else {
-                p.p_positive
-            };
-            (conf, i, p)
-        })
-        .collect();
-    wrong.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-    wrong
-        .into_iter()
-        .take(k)
-        .map(|(_, i, p)| curb_report::plots::ErrorFrame {
-            image: data.gray(i),
-            leddar: data.leddar_distances(i),
-            caption: format!(
-                "truth {}, p(pos)={:.2}, {}",
-                p.truth,
-                p.p_positive,
-                data.sample_id(i)
-            ),
-        })
-        .collect()
 }

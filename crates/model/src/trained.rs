@@ -140,3 +140,21 @@ impl Trained {
         Ok(out)
     }
 }
+
+impl curb_report::LogitsSource for Trained {
+    fn branches(&self) -> Branches {
+        Trained::branches(self)
+    }
+    fn preprocess(&self) -> curb_data::Preprocess {
+        self.preprocess
+    }
+    fn logits(
+        &mut self,
+        batch: &curb_data::Batch,
+    ) -> std::result::Result<Vec<[f32; 2]>, curb_report::eval::SourceError> {
+        Ok(self.try_logits(batch.image(), batch.leddar(), batch.len())?)
+    }
+    fn runtime(&self) -> &'static str {
+        "burn"
+    }
+}

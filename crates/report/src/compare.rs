@@ -42,12 +42,12 @@ impl ComparisonTable {
                     name.clone(),
                     r.n.to_string(),
                     format!("{:.4}", r.accuracy),
-                    format!("{:.4}", p.precision),
-                    format!("{:.4}", p.recall),
-                    format!("{:.4}", p.f1),
-                    format!("{:.4}", n.precision),
-                    format!("{:.4}", n.recall),
-                    format!("{:.4}", n.f1),
+                    crate::metrics::fmt_metric(p.precision),
+                    crate::metrics::fmt_metric(p.recall),
+                    crate::metrics::fmt_metric(p.f1),
+                    crate::metrics::fmt_metric(n.precision),
+                    crate::metrics::fmt_metric(n.recall),
+                    crate::metrics::fmt_metric(n.f1),
                 ]
             })
             .collect()

@@ -2,11 +2,12 @@
 //! baseline): confusion matrix, per-class precision/recall/F1, per-tag slices, a sequence
 //! warning policy, comparison tables, and PNG plots (feature `plots`).
 //!
-//! Everything after the logits goes through [`evaluate`], so the same frames give the same report
-//! whichever runtime produced the logits.
+//! Every evaluation goes through [`eval`] (frames → loader → logits → predictions → report), so
+//! the same frames give the same report whichever command or runtime produced the logits.
 
 pub mod compare;
 pub mod error;
+pub mod eval;
 pub mod metrics;
 #[cfg(feature = "plots")]
 pub mod plots;
@@ -15,6 +16,7 @@ pub mod predictions;
 
 pub use compare::ComparisonTable;
 pub use error::{Error, Result};
-pub use metrics::{ClassMetrics, Prediction, Report, SliceReport, evaluate, softmax2};
+pub use eval::{Evaluation, LogitsSource, SplitChoice};
+pub use metrics::{ClassMetrics, Prediction, Report, SliceReport, evaluate};
 pub use policy::{KOfN, PolicyReport, evaluate_policy};
 pub use predictions::predictions_csv;

@@ -26,17 +26,13 @@ pub struct Prediction {
 }
 
 impl Prediction {
-    /// A prediction from logits [negative, positive]: argmax decides, softmax gives p_positive.
+    /// A prediction from logits [negative, positive]: the contract's rule decides
+    /// ([`curb_data::contract::decide`]), softmax gives p_positive.
     pub fn from_logits(truth: Label, logits: [f32; 2], id: String) -> Self {
-        let p = softmax2(logits);
         Prediction {
             truth,
-            predicted: if logits[1] > logits[0] {
-                Label::Positive
-            } else {
-                Label::Negative
-            },
-            p_positive: p,
+            predicted: curb_data::contract::decide(logits),
+            p_positive: curb_data::contract::p_positive(logits),
             logits: Some(logits),
             session: None,
             timestamp_ms: None,
@@ -46,28 +42,26 @@ impl Prediction {
     }
 }
 
-/// Numerically stable softmax probability of class 1 from two logits.
-pub fn softmax2(logits: [f32; 2]) -> f32 {
-    let d = logits[1] - logits[0];
-    if d >= 0.0 {
-        1.0 / (1.0 + (-d).exp())
-    } else {
-        let e = d.exp();
-        e / (1.0 + e)
-    }
-}
-
-/// Precision, recall, F1 and support of one class.
+/// Precision, recall, F1 and support of one class. A ratio whose denominator is zero is
+/// undefined, not zero: `None`, printed as `–` and left out of the JSON.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ClassMetrics {
-    /// TP / (TP + FP); 0 when nothing was predicted as this class.
-    pub precision: f64,
-    /// TP / (TP + FN); 0 when the class has no frames.
-    pub recall: f64,
-    /// Harmonic mean of precision and recall; 0 when both are 0.
-    pub f1: f64,
+    /// TP / (TP + FP); `None` when nothing was predicted as this class.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub precision: Option<f64>,
+    /// TP / (TP + FN); `None` when the class has no frames.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recall: Option<f64>,
+    /// Harmonic mean of precision and recall (0 when both are 0); `None` when either is undefined.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub f1: Option<f64>,
     /// Frames whose truth is this class.
     pub support: u64,
+}
+
+/// A metric for the terminal: four decimals, or `–` when undefined.
+pub fn fmt_metric(v: Option<f64>) -> String {
+    v.map_or_else(|| "–".to_string(), |x| format!("{x:.4}"))
 }
 
 /// Metrics of one tag slice (`tag=value`).
@@ -110,18 +104,22 @@ fn ratio(a: u64, b: u64) -> f64 {
     if b == 0 { 0.0 } else { a as f64 / b as f64 }
 }
 
+fn defined_ratio(a: u64, b: u64) -> Option<f64> {
+    (b > 0).then(|| a as f64 / b as f64)
+}
+
 fn class_metrics(c: &[[u64; 2]; 2]) -> BTreeMap<String, ClassMetrics> {
     let mut out = BTreeMap::new();
     for k in 0..2 {
         let tp = c[k][k];
         let fp = c[1 - k][k];
         let fn_ = c[k][1 - k];
-        let precision = ratio(tp, tp + fp);
-        let recall = ratio(tp, tp + fn_);
-        let f1 = if precision + recall > 0.0 {
-            2.0 * precision * recall / (precision + recall)
-        } else {
-            0.0
+        let precision = defined_ratio(tp, tp + fp);
+        let recall = defined_ratio(tp, tp + fn_);
+        let f1 = match (precision, recall) {
+            (Some(p), Some(r)) if p + r > 0.0 => Some(2.0 * p * r / (p + r)),
+            (Some(_), Some(_)) => Some(0.0),
+            _ => None,
         };
         out.insert(
             Label::CLASS_NAMES[k].to_string(),
@@ -184,9 +182,9 @@ impl Report {
             .get(label.as_str())
             .copied()
             .unwrap_or(ClassMetrics {
-                precision: 0.0,
-                recall: 0.0,
-                f1: 0.0,
+                precision: None,
+                recall: None,
+                f1: None,
                 support: 0,
             })
     }
@@ -204,8 +202,12 @@ impl Report {
         for (name, m) in &self.classes {
             let _ = writeln!(
                 s,
-                "{:<10} {:>9.4} {:>9.4} {:>9.4} {:>8}",
-                name, m.precision, m.recall, m.f1, m.support
+                "{:<10} {:>9} {:>9} {:>9} {:>8}",
+                name,
+                fmt_metric(m.precision),
+                fmt_metric(m.recall),
+                fmt_metric(m.f1),
+                m.support
             );
         }
         let c = &self.confusion;
@@ -222,12 +224,16 @@ impl Report {
                 "slice", "n", "accuracy", "pos.recall", "neg.recall"
             );
             for (k, r) in &self.slices {
-                let pr = r.classes.get("positive").map_or(0.0, |m| m.recall);
-                let nr = r.classes.get("negative").map_or(0.0, |m| m.recall);
+                let pr = r.classes.get("positive").and_then(|m| m.recall);
+                let nr = r.classes.get("negative").and_then(|m| m.recall);
                 let _ = writeln!(
                     s,
-                    "{:<28} {:>7} {:>9.4} {:>10.4} {:>10.4}",
-                    k, r.n, r.accuracy, pr, nr
+                    "{:<28} {:>7} {:>9.4} {:>10} {:>10}",
+                    k,
+                    r.n,
+                    r.accuracy,
+                    fmt_metric(pr),
+                    fmt_metric(nr)
                 );
             }
         }
@@ -280,22 +286,49 @@ mod tests {
         assert_eq!(r.confusion, [[3, 1], [1, 2]]);
         assert!((r.accuracy - 5.0 / 7.0).abs() < 1e-12);
         let pos = r.class(Positive);
-        assert!((pos.precision - 2.0 / 3.0).abs() < 1e-12);
-        assert!((pos.recall - 2.0 / 3.0).abs() < 1e-12);
+        assert!((pos.precision.unwrap() - 2.0 / 3.0).abs() < 1e-12);
+        assert!((pos.recall.unwrap() - 2.0 / 3.0).abs() < 1e-12);
         let neg = r.class(Negative);
-        assert!((neg.precision - 0.75).abs() < 1e-12);
-        assert!((neg.recall - 0.75).abs() < 1e-12);
+        assert!((neg.precision.unwrap() - 0.75).abs() < 1e-12);
+        assert!((neg.recall.unwrap() - 0.75).abs() < 1e-12);
         assert_eq!(r.slices["light=night"].n, 4);
         assert_eq!(r.slices["light=night"].confusion, [[2, 1], [1, 0]]);
         assert_eq!(r.slices["light=day"].accuracy, 1.0);
     }
 
     #[test]
-    fn softmax_is_stable_for_large_logits() {
-        assert!((softmax2([0.0, 0.0]) - 0.5).abs() < 1e-7);
-        assert!(softmax2([-1000.0, 1000.0]) > 0.999);
-        assert!(softmax2([1000.0, -1000.0]) < 1e-3);
-        assert!(softmax2([1000.0, -1000.0]).is_finite());
+    fn a_slice_without_a_class_has_no_recall_for_it() {
+        use Label::*;
+        let preds = vec![
+            p(Positive, Positive, "day"),
+            p(Negative, Negative, "day"),
+            p(Negative, Negative, "side"),
+            p(Negative, Positive, "side"),
+        ];
+        let r = evaluate(&preds);
+        let side = &r.slices["light=side"];
+        let pos = side.classes["positive"];
+        assert_eq!(pos.support, 0);
+        assert_eq!(pos.recall, None, "no positive frame: recall undefined");
+        assert_eq!(
+            pos.precision,
+            Some(0.0),
+            "one frame predicted positive, wrongly"
+        );
+        assert_eq!(pos.f1, None);
+        assert_eq!(side.classes["negative"].recall, Some(0.5));
+        let text = r.to_text();
+        let line = text.lines().find(|l| l.starts_with("light=side")).unwrap();
+        let cols: Vec<&str> = line.split_whitespace().collect();
+        assert_eq!(cols, ["light=side", "2", "0.5000", "–", "0.5000"], "{line}");
+        let v: serde_json::Value = serde_json::from_str(&r.to_json()).unwrap();
+        let pos = &v["slices"]["light=side"]["classes"]["positive"];
+        assert!(pos.get("recall").is_none(), "{pos}");
+        assert!(pos.get("f1").is_none(), "{pos}");
+        assert_eq!(pos["precision"], 0.0);
+        assert_eq!(pos["support"], 0);
+        let back: Report = serde_json::from_str(&r.to_json()).unwrap();
+        assert_eq!(back, r);
     }
 
     #[test]

@@ -187,16 +187,7 @@ pub fn plot_confusion(path: &Path, report: &Report) -> Result<()> {
     save_rgb(path, w, h, buf)
 }
 
-/// One misclassified frame for the error grid.
-#[derive(Debug, Clone)]
-pub struct ErrorFrame {
-    /// The 225×225 gray frame the model saw (`None` for Leddar-only models).
-    pub image: Option<Vec<u8>>,
-    /// The 16 Leddar distances, metres (`None` = no echo), if the frame had Leddar.
-    pub leddar: Option<[Option<f32>; 16]>,
-    /// Caption, e.g. `truth positive, p=0.03, session s1 @ 1200 ms`.
-    pub caption: String,
-}
+pub use crate::eval::ErrorFrame;
 
 /// Draw up to 16 misclassified frames in a 4-wide grid: the image with its Leddar profile
 /// (distance per channel) underneath. An empty list draws a "no errors" card.

@@ -1,14 +1,19 @@
-//! The model I/O contract's metadata: what an exported `.onnx` carries in `metadata_props` (and
-//! repeats in the `model.json` sidecar) so a device runs the exact preprocessing the model was
-//! trained with. The exporter in curb-model writes it through [`ModelMeta::to_props`]; this
-//! crate reads it back through [`ModelMeta::from_props`] and refuses what it does not understand.
+//! The model I/O contract (data_specs/model-io.md), shared by training, export and every runtime:
+//! the graph's tensor names, the [`Branches`] a model uses, the logits → class rule, and the
+//! metadata an exported `.onnx` carries in `metadata_props` (repeated in the `model.json`
+//! sidecar) so a device runs the exact preprocessing the model was trained with and evaluation
+//! picks the run's own frames ([`RunSplit`]). curb-model writes it through
+//! [`ModelMeta::to_props`]; curb-infer reads it back through [`ModelMeta::from_props`], which
+//! refuses what it does not understand.
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use curb_data::{ImagePreprocess, LeddarPreprocess, Preprocess};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::pairing::PairingMode;
+use crate::preprocess::{ImagePreprocess, LeddarPreprocess, Preprocess};
+use crate::spec::Label;
 
 /// Version of the model I/O contract this crate reads and the exporter writes.
 pub const MODEL_IO_VERSION: u32 = 1;
@@ -22,7 +27,8 @@ pub const LOGITS_OUTPUT: &str = "logits";
 /// Name of the symbolic batch axis.
 pub const BATCH_DIM: &str = "batch";
 
-/// Metadata keys, in the order they are written.
+/// Metadata keys every export carries, in the order they are written (an export with a
+/// [`RunSplit`] adds [`SPLIT_KEY`] after them).
 pub const KEYS: [&str; 9] = [
     "curbfuse_version",
     "dataset_spec_version",
@@ -34,6 +40,50 @@ pub const KEYS: [&str; 9] = [
     "branches",
     "run_id",
 ];
+
+/// Optional metadata key: the run's pairing and split settings and dataset identity, as JSON.
+pub const SPLIT_KEY: &str = "run_split";
+
+/// The class a model decides from its logits `[negative, positive]`: positive when its logit is
+/// strictly larger (ties are negative, so a model that cannot tell never warns by accident).
+pub fn decide(logits: [f32; 2]) -> Label {
+    if logits[1] > logits[0] {
+        Label::Positive
+    } else {
+        Label::Negative
+    }
+}
+
+/// Numerically stable softmax probability of the positive class from logits
+/// `[negative, positive]`.
+pub fn p_positive(logits: [f32; 2]) -> f32 {
+    let d = logits[1] - logits[0];
+    if d >= 0.0 {
+        1.0 / (1.0 + (-d).exp())
+    } else {
+        let e = d.exp();
+        e / (1.0 + e)
+    }
+}
+
+/// How a training run turned its dataset into samples and split them: what evaluation needs to
+/// select the same validation frames, plus the identity of the dataset it was made on
+/// ([`crate::Dataset::fingerprint`]), so that another dataset is recognized as such.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunSplit {
+    /// The pairing mode the run's samples were made with.
+    pub pairing: PairingMode,
+    /// Whether samples lacking a camera or Leddar partner were dropped (fusion pairing).
+    pub both_streams: bool,
+    /// Share of sessions put in val when the dataset has no `split` column.
+    pub val_fraction: f64,
+    /// Seed of the pairing draw and of the stratified split.
+    pub seed: u64,
+    /// Fingerprint of the training dataset's index files; empty when unknown.
+    #[serde(default)]
+    pub dataset: String,
+}
 
 /// Which sensor branches a model uses (and therefore which graph inputs it has). The one
 /// definition: curb-model re-exports it for its configs and checkpoints.
@@ -128,6 +178,10 @@ pub struct ModelMeta {
     pub branches: Branches,
     /// Training run id (run directory name), empty when unknown.
     pub run_id: String,
+    /// The run's pairing and split settings, when the export knew them (older exports do not
+    /// carry them; evaluation then falls back to the dataset's defaults and says so).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub run_split: Option<RunSplit>,
 }
 
 impl ModelMeta {
@@ -140,18 +194,22 @@ impl ModelMeta {
     ) -> Self {
         ModelMeta {
             curbfuse_version: curbfuse_version.to_string(),
-            dataset_spec_version: curb_data::SPEC_VERSION,
+            dataset_spec_version: crate::spec::SPEC_VERSION,
             model_io_version: MODEL_IO_VERSION,
-            class_names: curb_data::Label::CLASS_NAMES
-                .iter()
-                .map(|s| s.to_string())
-                .collect(),
+            class_names: Label::CLASS_NAMES.iter().map(|s| s.to_string()).collect(),
             image_preprocessing: preprocess.image,
             leddar_preprocessing: preprocess.leddar,
-            preprocess_version: curb_data::preprocess::PREPROCESS_VERSION,
+            preprocess_version: crate::preprocess::PREPROCESS_VERSION,
             branches,
             run_id: run_id.to_string(),
+            run_split: None,
         }
+    }
+
+    /// The same metadata with the run's split settings.
+    pub fn with_run_split(mut self, split: Option<RunSplit>) -> Self {
+        self.run_split = split;
+        self
     }
 
     /// Both preprocessing parameter sets.
@@ -177,7 +235,12 @@ impl ModelMeta {
             self.branches.as_str().to_string(),
             self.run_id.clone(),
         ];
-        KEYS.iter().map(|k| k.to_string()).zip(values).collect()
+        let mut props: Vec<(String, String)> =
+            KEYS.iter().map(|k| k.to_string()).zip(values).collect();
+        if let Some(split) = &self.run_split {
+            props.push((SPLIT_KEY.to_string(), json(serde_json::to_string(split))));
+        }
+        props
     }
 
     /// Read and check the metadata from `metadata_props` entries of the model at `path`.
@@ -224,18 +287,18 @@ impl ModelMeta {
             ));
         }
         let preprocess_version = int("preprocess_version")?;
-        if preprocess_version != curb_data::preprocess::PREPROCESS_VERSION {
+        if preprocess_version != crate::preprocess::PREPROCESS_VERSION {
             return Err(err(
                 "preprocess_version",
                 format!(
                     "preprocessing version {preprocess_version} differs from this curbfuse's \
                      ({}); the model would see different inputs than in training",
-                    curb_data::preprocess::PREPROCESS_VERSION
+                    crate::preprocess::PREPROCESS_VERSION
                 ),
             ));
         }
         let class_names: Vec<String> = json(get("class_names")?, "class_names", &err)?;
-        if class_names != curb_data::Label::CLASS_NAMES {
+        if class_names != Label::CLASS_NAMES {
             return Err(err(
                 "class_names",
                 format!("expected [\"negative\", \"positive\"], got {class_names:?}"),
@@ -268,6 +331,10 @@ impl ModelMeta {
             preprocess_version,
             branches,
             run_id: props.get("run_id").cloned().unwrap_or_default(),
+            run_split: props
+                .get(SPLIT_KEY)
+                .map(|v| json(v, SPLIT_KEY, &err))
+                .transpose()?,
         })
     }
 
@@ -286,14 +353,42 @@ mod tests {
     }
 
     #[test]
-    fn props_round_trip() -> Result<()> {
+    fn props_round_trip() {
         let m = ModelMeta::new("0.1.0", Preprocess::default(), Branches::Camera, "exp3");
-        let back = ModelMeta::from_props(&props(&m), Path::new("m.onnx"))?;
+        let back = ModelMeta::from_props(&props(&m), Path::new("m.onnx")).unwrap();
         assert_eq!(back, m);
-        let json: ModelMeta =
-            serde_json::from_str(&m.to_json()).map_err(|e| Error::Input(e.to_string()))?;
+        assert!(!props(&m).contains_key(SPLIT_KEY));
+        let json: ModelMeta = serde_json::from_str(&m.to_json()).unwrap();
         assert_eq!(json, m);
-        Ok(())
+        assert!(!m.to_json().contains(SPLIT_KEY));
+
+        let split = RunSplit {
+            pairing: PairingMode::Synchronized { tolerance_ms: 80 },
+            both_streams: true,
+            val_fraction: 0.2,
+            seed: 7,
+            dataset: "abc".into(),
+        };
+        let m = m.with_run_split(Some(split.clone()));
+        let back = ModelMeta::from_props(&props(&m), Path::new("m.onnx")).unwrap();
+        assert_eq!(back.run_split, Some(split));
+        let json: ModelMeta = serde_json::from_str(&m.to_json()).unwrap();
+        assert_eq!(json, m);
+
+        let mut p = props(&m);
+        p.insert(SPLIT_KEY.into(), "{\"pairing\": 3}".into());
+        let e = ModelMeta::from_props(&p, Path::new("m.onnx")).unwrap_err();
+        assert!(e.to_string().contains(SPLIT_KEY), "{e}");
+    }
+
+    #[test]
+    fn decision_rule_and_probability() {
+        assert_eq!(decide([0.0, 0.1]), Label::Positive);
+        assert_eq!(decide([0.1, 0.0]), Label::Negative);
+        assert_eq!(decide([0.5, 0.5]), Label::Negative);
+        assert!((p_positive([0.0, 0.0]) - 0.5).abs() < 1e-7);
+        assert!(p_positive([-1000.0, 1000.0]) > 0.999);
+        assert!(p_positive([1000.0, -1000.0]).is_finite());
     }
 
     #[test]

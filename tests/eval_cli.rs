@@ -1,0 +1,209 @@
+//! Which frames `val` and `predict` evaluate (the run's own split settings on its own dataset,
+//! every frame of another), and output into a closed pipe.
+use std::io::Read;
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+use crate::util::{curbfuse_ok, tempdir};
+
+/// A tiny model whose run puts half of the sessions in val (the default is 0.3) with its own
+/// seed, so that evaluating with the dataset defaults would pick other frames.
+#[cfg(feature = "train")]
+const TINY_HALF_VAL: &str = r#"
+[model]
+conv_channels = [4, 4, 4, 4, 4]
+ann_widths = [8, 8]
+head_widths = [16]
+
+[data]
+val_fraction = 0.5
+
+[train]
+epochs = 1
+batch_size = 8
+lr = 0.003
+threads = 2
+seed = 3
+"#;
+
+fn json(path: &Path) -> serde_json::Value {
+    let text =
+        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: not JSON: {e}", path.display()))
+}
+
+/// Simulate `frames` frames with `seed` into `dir/name`.
+fn simulate(dir: &Path, name: &str, frames: &str, seed: &str) -> String {
+    let d = dir.join(name).display().to_string();
+    curbfuse_ok(
+        dir,
+        &["simulate", "--out", &d, "--frames", frames, "--seed", seed],
+    );
+    d
+}
+
+/// Train the tiny half-val model on `data` as run `t` and export it.
+#[cfg(feature = "train")]
+fn train_half_val(dir: &Path, data: &str) {
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(&cfg, TINY_HALF_VAL).unwrap();
+    curbfuse_ok(
+        dir,
+        &[
+            "train",
+            "--config",
+            &cfg.display().to_string(),
+            "--data",
+            data,
+            "--name",
+            "t",
+        ],
+    );
+}
+
+#[cfg(feature = "train")]
+#[test]
+fn val_evaluates_the_runs_own_val_frames_and_all_frames_of_another_dataset() {
+    let tmp = tempdir();
+    let dir = tmp.path();
+    let data = simulate(dir, "data", "60", "5");
+    train_half_val(dir, &data);
+    let metrics = json(&dir.join("runs/train/t/metrics.json"));
+    let val_n = metrics["n"].as_u64().unwrap();
+
+    for model in ["runs/train/t/weights/best", "runs/train/t/best.onnx"] {
+        let j = dir.join("own.json");
+        let out = curbfuse_ok(
+            dir,
+            &[
+                "val",
+                "--model",
+                model,
+                "--data",
+                &data,
+                "--json",
+                &j.display().to_string(),
+            ],
+        );
+        let v = json(&j);
+        // The frames and the numbers of training's own validation of its best epoch.
+        assert_eq!(v["n"].as_u64(), Some(val_n), "{model}: {out}");
+        assert_eq!(v["confusion"], metrics["confusion"], "{model}: {out}");
+        assert_eq!(v["accuracy"], metrics["accuracy"], "{model}: {out}");
+        let sel = &v["selection"];
+        assert_eq!(sel["split"], "val", "{sel}");
+        assert_eq!(sel["own_dataset"], true, "{sel}");
+        assert_eq!(sel["run_settings"], true, "{sel}");
+        assert_eq!(sel["val_fraction"], 0.5, "{sel}");
+        assert_eq!(sel["seed"], 3, "{sel}");
+        assert_eq!(sel["frames"].as_u64(), Some(val_n), "{sel}");
+        assert!(
+            out.contains(&format!("evaluated: {val_n} frames of")) && out.contains("(val split)"),
+            "{out}"
+        );
+    }
+
+    // Another dataset: every frame, and the report says so.
+    let other = simulate(dir, "other", "30", "9");
+    let j = dir.join("other.json");
+    let out = curbfuse_ok(
+        dir,
+        &[
+            "val",
+            "--model",
+            "runs/train/t/best.onnx",
+            "--data",
+            &other,
+            "--json",
+            &j.display().to_string(),
+        ],
+    );
+    let v = json(&j);
+    let sel = &v["selection"];
+    assert_eq!(sel["split"], "all", "{sel}");
+    assert_eq!(sel["own_dataset"], false, "{sel}");
+    assert_eq!(sel["frames"], sel["of"], "{sel}");
+    assert_eq!(v["n"], sel["frames"], "{v}");
+    assert!(v["n"].as_u64().is_some_and(|n| n >= 25), "{v}");
+    assert!(out.contains("not trained on"), "{out}");
+
+    // An explicit split on another dataset uses the run's fraction and seed.
+    let out = curbfuse_ok(
+        dir,
+        &[
+            "val",
+            "--model",
+            "runs/train/t/best.onnx",
+            "--data",
+            &other,
+            "--split",
+            "val",
+        ],
+    );
+    assert!(
+        out.contains("(val split)") && out.contains("val_fraction 0.5, seed 3"),
+        "{out}"
+    );
+}
+
+/// Run `curbfuse args`, read `keep` bytes of its stdout, close the pipe, and return its exit
+/// code and stderr.
+fn close_early(cwd: &Path, args: &[&str], keep: usize) -> (Option<i32>, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_curbfuse"))
+        .args(args)
+        .current_dir(cwd)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdout = child.stdout.take().unwrap();
+    let mut buf = vec![0u8; keep];
+    stdout.read_exact(&mut buf).unwrap();
+    drop(stdout);
+    let out = child.wait_with_output().unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn printing_into_a_closed_pipe_stops_quietly() {
+    let tmp = tempdir();
+    let dir = tmp.path();
+    let scans = dir.join("lidar").display().to_string();
+    curbfuse_ok(
+        dir,
+        &[
+            "lidar", "simulate", "--out", &scans, "--frames", "3", "--seed", "2",
+        ],
+    );
+    // One line per scan: the reader is gone after the first.
+    let out = dir.join("curbs").display().to_string();
+    let (code, err) = close_early(dir, &["lidar", "detect", "--in", &scans, "--out", &out], 4);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[cfg(feature = "train")]
+#[test]
+fn predict_streams_into_a_closed_pipe_without_a_panic() {
+    let tmp = tempdir();
+    let dir = tmp.path();
+    let data = simulate(dir, "data", "60", "5");
+    train_half_val(dir, &data);
+    let (code, err) = close_early(
+        dir,
+        &[
+            "predict",
+            "--model",
+            "runs/train/t/best.onnx",
+            "--data",
+            &data,
+            "--json",
+        ],
+        16,
+    );
+    assert_eq!(code, Some(0), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
