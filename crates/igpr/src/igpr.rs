@@ -639,9 +639,9 @@ mod tests {
                 ..
             })
         ));
-        let Ok(p) = IgprParams::default().check() else {
-            panic!("defaults must validate")
-        };
+        let p = IgprParams::default()
+            .check()
+            .expect("defaults must validate");
         assert!(matches!(
             p.fit(&[0.0, 1.0], &[0.0, 1.0]),
             Err(Error::TooFewPoints { got: 2, need: 3 })

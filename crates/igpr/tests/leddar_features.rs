@@ -130,9 +130,7 @@ fn missing_echoes_give_missing_features_not_nan() -> R {
 #[test]
 fn bad_distances_and_geometry_are_typed_errors() {
     let g = LeddarGeometry::default();
-    let Ok(ex) = extractor(&g) else {
-        panic!("default geometry must validate")
-    };
+    let ex = extractor(&g).expect("default geometry must validate");
     let mut d = frame(&g, 10.0, 0.0, 0.0);
     d[3] = Some(f32::NAN);
     assert!(matches!(

@@ -197,10 +197,7 @@ fn write_model(dir: &Path, s: &Spec) -> Result<std::path::PathBuf> {
 }
 
 fn tmp() -> tempfile::TempDir {
-    match tempfile::tempdir() {
-        Ok(d) => d,
-        Err(e) => panic!("temp dir: {e}"),
-    }
+    tempfile::tempdir().expect("temp dir")
 }
 
 fn frame(seed: u32) -> GrayFrame {
@@ -308,14 +305,10 @@ fn fixed_batch_models_run_in_chunks() -> Result<()> {
 
 fn load_err(s: &Spec) -> String {
     let dir = tmp();
-    let path = match write_model(dir.path(), s) {
-        Ok(p) => p,
-        Err(e) => panic!("write: {e}"),
-    };
-    match OnnxModel::load(&path, InferOptions::default()) {
-        Ok(_) => panic!("model should have been refused"),
-        Err(e) => e.to_string(),
-    }
+    let path = write_model(dir.path(), s).expect("write");
+    OnnxModel::load(&path, InferOptions::default())
+        .expect_err("model should have been refused")
+        .to_string()
 }
 
 #[test]

@@ -158,8 +158,7 @@ mod tests {
                 ring: 0,
             });
         }
-        let pl = fit_plane(&pts, &RansacParams::default());
-        let Some(pl) = pl else { panic!("no plane") };
+        let pl = fit_plane(&pts, &RansacParams::default()).expect("a plane");
         assert!(
             (pl.a - 0.01).abs() < 1e-3 && pl.b.abs() < 1e-3 && (pl.c + 1.7).abs() < 0.01,
             "{pl:?}"

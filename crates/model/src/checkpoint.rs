@@ -326,9 +326,7 @@ mod tests {
             header: header(tiny()),
             sections: vec![("model".into(), vec![1, 2, 3])],
         };
-        let Ok(bytes) = ck.to_bytes() else {
-            panic!("serialize")
-        };
+        let bytes = ck.to_bytes().expect("serialize");
         assert!(Checkpoint::from_bytes(&bytes[..bytes.len() - 1], p).is_err());
         assert!(Checkpoint::from_bytes(&bytes, p).is_ok());
     }

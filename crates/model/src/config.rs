@@ -603,10 +603,7 @@ mod tests {
         let t = "[train]\nepochs = 3\n[[curriculum]]\nname = \"easy\"\nepochs = 1\n\
                  [curriculum.include]\nweather = [\"dry\"]\n\
                  [[curriculum]]\nname = \"all\"\nepochs = 2\n";
-        let c = match TrainConfig::from_toml_str(t, "f") {
-            Ok(c) => c,
-            Err(e) => panic!("{e}"),
-        };
+        let c = TrainConfig::from_toml_str(t, "f").unwrap();
         assert_eq!(c.stage(0).map(|s| s.name.as_str()), Some("easy"));
         assert_eq!(c.stage(2).map(|s| s.name.as_str()), Some("all"));
         let mut tags = curb_data::Tags::new();

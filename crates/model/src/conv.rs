@@ -530,10 +530,7 @@ pub(crate) mod tests {
 
     /// The f32 values of a tensor, row-major.
     pub(crate) fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-        match t.into_data().try_to_vec::<f32>() {
-            Ok(v) => v,
-            Err(e) => panic!("not f32: {e:?}"),
-        }
+        t.into_data().try_to_vec::<f32>().expect("an f32 tensor")
     }
 
     /// Values of `a` and `b` agree to `tol` relative to the largest magnitude in `b`.
@@ -579,20 +576,14 @@ pub(crate) mod tests {
         assert_tensors_close(ours.clone(), theirs.clone(), 1e-5, "forward");
         let g1 = probe(ours).backward();
         let g2 = probe(theirs).backward();
-        let (Some(dx1), Some(dx2)) = (x.grad(&g1), x.grad(&g2)) else {
-            panic!("no input gradient")
-        };
-        assert_tensors_close(dx1, dx2, 1e-5, "dx");
+        let grad = |t: &Tensor<4>, g| t.grad(g).expect("an input gradient");
+        assert_tensors_close(grad(&x, &g1), grad(&x, &g2), 1e-5, "dx");
         let w = conv.weight.val();
-        let (Some(dw1), Some(dw2)) = (w.grad(&g1), w.grad(&g2)) else {
-            panic!("no weight gradient")
-        };
-        assert_tensors_close(dw1, dw2, 1e-5, "dw");
-        let Some(b) = &conv.bias else { panic!("bias") };
-        let (Some(db1), Some(db2)) = (b.val().grad(&g1), b.val().grad(&g2)) else {
-            panic!("no bias gradient")
-        };
-        assert_tensors_close(db1.unsqueeze(), db2.unsqueeze(), 1e-5, "db");
+        let grad = |g| w.grad(g).expect("a weight gradient");
+        assert_tensors_close(grad(&g1), grad(&g2), 1e-5, "dw");
+        let b = conv.bias.as_ref().expect("a bias").val();
+        let grad = |g| b.grad(g).expect("a bias gradient").unsqueeze();
+        assert_tensors_close(grad(&g1), grad(&g2), 1e-5, "db");
     }
 
     #[test]
@@ -646,8 +637,7 @@ pub(crate) mod tests {
         let b = noise(4, 3);
         let run = |threads: usize| {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build();
-            let Ok(pool) = pool else { panic!("rayon pool") };
-            pool.install(|| {
+            pool.unwrap().install(|| {
                 let y = forward(&g, &x, &w, &b);
                 let dy = noise(y.len(), 4);
                 (y.clone(), backward(&g, &x, &w, &y, &dy, true))

@@ -350,15 +350,9 @@ mod tests {
             );
             let g1 = (ours * w.clone()).sum().backward();
             let g2 = (theirs * w.clone()).sum().backward();
-            let grad = |t: &Tensor<4>, g| match t.grad(g) {
-                Some(v) => values(v),
-                None => panic!("no input gradient"),
-            };
+            let grad = |t: &Tensor<4>, g| values(t.grad(g).expect("an input gradient"));
             assert_close(&grad(&x, &g1), &grad(&x, &g2), 1e-4, "dx");
-            let pgrad = |t: Tensor<1>, g| match t.grad(g) {
-                Some(v) => values(v),
-                None => panic!("no parameter gradient"),
-            };
+            let pgrad = |t: Tensor<1>, g| values(t.grad(g).expect("a parameter gradient"));
             assert_close(
                 &pgrad(bn.gamma.val(), &g1),
                 &pgrad(bn_ref.gamma.val(), &g2),

@@ -55,10 +55,11 @@ fn burn_logits(net: &FusionNet, b: &Batch, br: Branches) -> Vec<[f32; 2]> {
             &device,
         )
     });
-    let v: Vec<f32> = match net.forward(img, led).into_data().try_into_vec::<f32>() {
-        Ok(v) => v,
-        Err(e) => panic!("burn logits: {e:?}"),
-    };
+    let v: Vec<f32> = net
+        .forward(img, led)
+        .into_data()
+        .try_into_vec::<f32>()
+        .expect("burn logits are f32");
     v.chunks_exact(2).map(|c| [c[0], c[1]]).collect()
 }
 

@@ -454,10 +454,7 @@ mod tests {
     fn default_is_valid_and_round_trips() -> Result<()> {
         let cfg = SimConfig::default();
         cfg.check()?;
-        let text = match toml::to_string(&cfg) {
-            Ok(t) => t,
-            Err(e) => panic!("serialize: {e}"),
-        };
+        let text = toml::to_string(&cfg).expect("serialize");
         let back = SimConfig::from_toml_str(&text).map_err(|m| Error::ConfigParse {
             path: "inline".into(),
             message: m,
@@ -475,28 +472,17 @@ mod tests {
 
     #[test]
     fn unknown_key_is_named() {
-        let e = match SimConfig::from_toml_str("[camera]\nwidht = 10\n") {
-            Ok(_) => panic!("unknown key accepted"),
-            Err(e) => e,
-        };
+        let e =
+            SimConfig::from_toml_str("[camera]\nwidht = 10\n").expect_err("unknown key accepted");
         assert!(e.contains("widht"), "{e}");
     }
 
     #[test]
     fn out_of_range_names_key() {
-        let cfg = match SimConfig::from_toml_str("[camera]\nwidth = 3\n") {
-            Ok(c) => c,
-            Err(e) => panic!("{e}"),
-        };
-        let e = match cfg.check() {
-            Ok(()) => panic!("width 3 accepted"),
-            Err(e) => e.to_string(),
-        };
+        let cfg = SimConfig::from_toml_str("[camera]\nwidth = 3\n").unwrap();
+        let e = cfg.check().expect_err("width 3 accepted").to_string();
         assert!(e.contains("camera.width"), "{e}");
-        let cfg = match SimConfig::from_toml_str("[leddar]\nchannel_depression_deg = [45.0]\n") {
-            Ok(c) => c,
-            Err(e) => panic!("{e}"),
-        };
+        let cfg = SimConfig::from_toml_str("[leddar]\nchannel_depression_deg = [45.0]\n").unwrap();
         assert!(cfg.check().is_err());
     }
 }
