@@ -3,20 +3,14 @@
 //! line/field.
 use std::path::Path;
 
-use crate::util::{curbfuse_fails, curbfuse_ok, tempdir};
+use crate::util::{HAND_DATASET_TOML, curbfuse_fails, curbfuse_ok, leddar_header, read, tempdir};
 
-const TOML: &str = "spec_version = 1\nname = \"hand\"\n\n[leddar]\nmount_height_m = 0.9\nchannel_depression_deg = [30, 32, 34, 36, 38, 40, 42, 44, 46, 48, 50, 52, 54, 56, 58, 60]\n";
 const CAMERA: &str = "path,label,session,timestamp_ms,weather\n\
 img/a0.png,negative,a,0,dry\n\
 img/a1.png,positive,a,100,dry\n\
 img/b0.png,negative,b,0,wet\n\
 img/b1.png,positive,b,100,wet\n";
 const D: &str = "1.8,1.7,1.6,1.5,1.4,1.3,1.2,1.1,1.0,1.0,1.0,1.0,1.0,1.0,1.0,1.0";
-
-fn leddar_header() -> String {
-    let d: Vec<String> = (1..=16).map(|i| format!("d{i:02}")).collect();
-    format!("label,session,timestamp_ms,{}\n", d.join(","))
-}
 
 fn leddar_csv() -> String {
     format!(
@@ -27,15 +21,7 @@ fn leddar_csv() -> String {
 }
 
 fn write(root: &Path, rel: &str, bytes: &[u8]) {
-    let p = root.join(rel);
-    if let Some(d) = p.parent()
-        && let Err(e) = std::fs::create_dir_all(d)
-    {
-        panic!("mkdir {}: {e}", d.display());
-    }
-    if let Err(e) = std::fs::write(&p, bytes) {
-        panic!("write {}: {e}", p.display());
-    }
+    crate::util::write(&root.join(rel), bytes);
 }
 
 fn png(root: &Path, rel: &str, w: u32, h: u32) {
@@ -44,16 +30,14 @@ fn png(root: &Path, rel: &str, w: u32, h: u32) {
     });
     let p = root.join(rel);
     if let Some(d) = p.parent() {
-        let _ = std::fs::create_dir_all(d);
+        std::fs::create_dir_all(d).unwrap();
     }
-    if let Err(e) = img.save(&p) {
-        panic!("save {}: {e}", p.display());
-    }
+    img.save(&p).unwrap();
 }
 
 /// A valid dataset written by hand to data_specs/walker-dataset-v1.md.
 fn good_dataset(root: &Path) {
-    write(root, "dataset.toml", TOML.as_bytes());
+    write(root, "dataset.toml", HAND_DATASET_TOML.as_bytes());
     write(root, "camera.csv", CAMERA.as_bytes());
     write(root, "leddar.csv", leddar_csv().as_bytes());
     for n in ["a0", "a1", "b0", "b1"] {
@@ -117,11 +101,7 @@ fn case(name: &'static str, f: Mutate, want: &'static [&'static str]) -> Case {
 }
 
 fn replace(root: &Path, rel: &str, from: &str, to: &str) {
-    let p = root.join(rel);
-    let s = match std::fs::read_to_string(&p) {
-        Ok(s) => s,
-        Err(e) => panic!("read {}: {e}", p.display()),
-    };
+    let s = read(&root.join(rel));
     assert!(s.contains(from), "{rel} lacks {from:?}");
     write(root, rel, s.replacen(from, to, 1).as_bytes());
 }
@@ -132,7 +112,7 @@ fn check_rejects_bad_inputs_naming_file_and_line() {
         case(
             "missing dataset.toml",
             |r| {
-                let _ = std::fs::remove_file(r.join("dataset.toml"));
+                std::fs::remove_file(r.join("dataset.toml")).unwrap();
             },
             &["dataset.toml"],
         ),
@@ -237,7 +217,7 @@ fn check_rejects_bad_inputs_naming_file_and_line() {
             "truncated image",
             |r| {
                 let p = r.join("img/b1.png");
-                let b = std::fs::read(&p).unwrap_or_default();
+                let b = std::fs::read(&p).unwrap();
                 write(r, "img/b1.png", &b[..b.len() / 2]);
             },
             &["b1.png", "bad image"],
@@ -256,7 +236,7 @@ fn check_rejects_bad_inputs_naming_file_and_line() {
             "no frames",
             |r| {
                 write(r, "camera.csv", b"path,label\n");
-                let _ = std::fs::remove_file(r.join("leddar.csv"));
+                std::fs::remove_file(r.join("leddar.csv")).unwrap();
             },
             &["camera.csv", "no frames"],
         ),
@@ -268,15 +248,15 @@ fn check_rejects_bad_inputs_naming_file_and_line() {
                     "camera.csv",
                     b"path,label\nimg/a0.png,negative\nimg/b0.png,negative\n",
                 );
-                let _ = std::fs::remove_file(r.join("leddar.csv"));
+                std::fs::remove_file(r.join("leddar.csv")).unwrap();
             },
             &["camera.csv", "one class"],
         ),
         case(
             "LJR bad line",
             |r| {
-                let _ = std::fs::remove_file(r.join("leddar.csv"));
-                let t = std::fs::read_to_string(r.join("dataset.toml")).unwrap_or_default();
+                std::fs::remove_file(r.join("leddar.csv")).unwrap();
+                let t = read(&r.join("dataset.toml"));
                 write(
                     r,
                     "dataset.toml",

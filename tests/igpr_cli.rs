@@ -1,11 +1,15 @@
 //! CLI tests: `curbfuse features` on a Leddar-only dataset written by hand to the spec.
 use std::path::Path;
 
-use crate::util::{curbfuse_fails, curbfuse_ok, tempdir};
+use crate::util::{
+    HAND_DATASET_TOML, curbfuse_fails, curbfuse_ok, leddar_header, read, tempdir, write,
+};
 
+/// Channel depression angles, degrees: `channel_depression_deg` of [`HAND_DATASET_TOML`].
 const ANGLES: [f64; 16] = [
     30.0, 32.0, 34.0, 36.0, 38.0, 40.0, 42.0, 44.0, 46.0, 48.0, 50.0, 52.0, 54.0, 56.0, 58.0, 60.0,
 ];
+/// Mount height, m: `mount_height_m` of [`HAND_DATASET_TOML`].
 const H: f64 = 0.9;
 
 /// One leddar.csv row: pavement up to `edge_m`, then `drop_m` lower; `empty` channels no echo.
@@ -23,17 +27,9 @@ fn row(label: &str, ts: i64, edge_m: f64, drop_m: f64, empty: &[usize]) -> Strin
     cells.join(",")
 }
 
+/// `dir/dataset.toml` and `dir/leddar.csv`: five frames of one walk.
 fn write_dataset(dir: &Path) {
-    let angles: Vec<String> = ANGLES.iter().map(|a| format!("{a:.1}")).collect();
-    let toml = format!(
-        "spec_version = 1\nname = \"hand\"\n\n[leddar]\nmount_height_m = {H}\nchannel_depression_deg = [{}]\n",
-        angles.join(", ")
-    );
-    let mut csv = String::from("label,session,timestamp_ms");
-    for c in 1..=16 {
-        csv.push_str(&format!(",d{c:02}"));
-    }
-    csv.push('\n');
+    let mut csv = leddar_header();
     for r in [
         row("negative", 0, 10.0, 0.0, &[]),
         row("positive", 100, 1.0, 0.12, &[]),
@@ -44,28 +40,18 @@ fn write_dataset(dir: &Path) {
         csv.push_str(&r);
         csv.push('\n');
     }
-    for (name, text) in [("dataset.toml", toml), ("leddar.csv", csv)] {
-        if let Err(e) = std::fs::write(dir.join(name), text) {
-            panic!("cannot write {name}: {e}");
-        }
-    }
+    write(&dir.join("dataset.toml"), HAND_DATASET_TOML);
+    write(&dir.join("leddar.csv"), csv);
 }
 
 #[test]
 fn features_csv_has_one_row_per_frame_and_empty_cells_for_undefined() {
     let tmp = tempdir();
-    let data = tmp.path().join("ds");
-    if let Err(e) = std::fs::create_dir(&data) {
-        panic!("mkdir: {e}");
-    }
-    write_dataset(&data);
+    write_dataset(&tmp.path().join("ds"));
     let out = tmp.path().join("f.csv");
     let stdout = curbfuse_ok(tmp.path(), &["features", "--data", "ds", "--out", "f.csv"]);
     assert!(stdout.contains("5 frames"), "{stdout}");
-    let text = match std::fs::read_to_string(&out) {
-        Ok(t) => t,
-        Err(e) => panic!("no CSV: {e}"),
-    };
+    let text = read(&out);
     let lines: Vec<&str> = text.lines().collect();
     assert_eq!(
         lines[0],
@@ -82,8 +68,8 @@ fn features_csv_has_one_row_per_frame_and_empty_cells_for_undefined() {
     // Step frame: a 12 cm drop near 1 m.
     let r = cols(2);
     assert_eq!(r[3], "1");
-    let h: f64 = r[4].parse().unwrap_or(f64::NAN);
-    let d: f64 = r[5].parse().unwrap_or(f64::NAN);
+    let h: f64 = r[4].parse().unwrap();
+    let d: f64 = r[5].parse().unwrap();
     assert!((h - 0.12).abs() < 0.015, "height {h}");
     assert!((d - 1.0).abs() < 0.1, "distance {d}");
     assert_eq!(cols(3)[11], "2");
@@ -97,11 +83,7 @@ fn features_csv_has_one_row_per_frame_and_empty_cells_for_undefined() {
 #[test]
 fn features_plot_writes_a_png() {
     let tmp = tempdir();
-    let data = tmp.path().join("ds");
-    if let Err(e) = std::fs::create_dir(&data) {
-        panic!("mkdir: {e}");
-    }
-    write_dataset(&data);
+    write_dataset(&tmp.path().join("ds"));
     curbfuse_ok(
         tmp.path(),
         &[
@@ -114,10 +96,7 @@ fn features_plot_writes_a_png() {
             "p.png",
         ],
     );
-    let img = match image::open(tmp.path().join("p.png")) {
-        Ok(i) => i.to_rgb8(),
-        Err(e) => panic!("bad PNG: {e}"),
-    };
+    let img = image::open(tmp.path().join("p.png")).unwrap().to_rgb8();
     assert_eq!(img.dimensions(), (900, 600));
     // Something other than the white background was drawn (points, profile, text).
     let non_white = img.pixels().filter(|p| p.0 != [255, 255, 255]).count();
@@ -131,17 +110,9 @@ fn features_plot_writes_a_png() {
 #[test]
 fn features_rejects_bad_params_file() {
     let tmp = tempdir();
-    let data = tmp.path().join("ds");
-    if let Err(e) = std::fs::create_dir(&data) {
-        panic!("mkdir: {e}");
-    }
-    write_dataset(&data);
-    if let Err(e) = std::fs::write(tmp.path().join("p.toml"), "t_d = -1.0\n") {
-        panic!("{e}");
-    }
-    if let Err(e) = std::fs::write(tmp.path().join("q.toml"), "no_such_key = 1\n") {
-        panic!("{e}");
-    }
+    write_dataset(&tmp.path().join("ds"));
+    write(&tmp.path().join("p.toml"), "t_d = -1.0\n");
+    write(&tmp.path().join("q.toml"), "no_such_key = 1\n");
     let err = curbfuse_fails(
         tmp.path(),
         &[

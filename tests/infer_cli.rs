@@ -3,52 +3,17 @@
 //! predicted frame by frame, and refused when the file is not a contract model.
 use std::path::{Path, PathBuf};
 
+use crate::util::{curbfuse_fails, tempdir, write};
 #[cfg(feature = "train")]
-use crate::util::curbfuse_ok;
-use crate::util::{curbfuse_fails, tempdir};
+use crate::util::{curbfuse_ok, read, read_json, simulated, tiny_config};
 
-#[cfg(feature = "train")]
-const TINY: &str = r#"
-[model]
-conv_channels = [4, 4, 4, 4, 4]
-ann_widths = [8, 8]
-head_widths = [16]
-
-[train]
-epochs = 2
-batch_size = 8
-lr = 0.003
-threads = 2
-seed = 7
-"#;
-
-#[cfg(feature = "train")]
-fn json(path: &Path) -> serde_json::Value {
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
-        Err(e) => panic!("reading {}: {e}", path.display()),
-    };
-    match serde_json::from_str(&text) {
-        Ok(v) => v,
-        Err(e) => panic!("{}: not JSON: {e}", path.display()),
-    }
-}
-
-/// Simulate 40 frames, train the tiny model for `branches`, export it. Returns
+/// Simulate 40 frames, train the tiny model 2 epochs for `branches`, export it. Returns
 /// (dataset dir, weights path, onnx path).
 #[cfg(feature = "train")]
 fn trained_and_exported(dir: &Path, branches: &str) -> (PathBuf, PathBuf, PathBuf) {
-    let data = dir.join("data");
+    let data = simulated(dir, 40, 5);
     let d = data.display().to_string();
-    curbfuse_ok(
-        dir,
-        &["simulate", "--out", &d, "--frames", "40", "--seed", "5"],
-    );
-    let cfg = dir.join("tiny.toml");
-    if let Err(e) = std::fs::write(&cfg, TINY) {
-        panic!("{e}");
-    }
-    let c = cfg.display().to_string();
+    let c = tiny_config(dir).display().to_string();
     curbfuse_ok(
         dir,
         &[
@@ -59,6 +24,8 @@ fn trained_and_exported(dir: &Path, branches: &str) -> (PathBuf, PathBuf, PathBu
             &d,
             "--name",
             "t",
+            "--epochs",
+            "2",
             "--branches",
             branches,
             "--no-export",
@@ -80,7 +47,7 @@ fn trained_and_exported(dir: &Path, branches: &str) -> (PathBuf, PathBuf, PathBu
 fn val_gives_the_same_report_under_burn_and_tract() {
     let tmp = tempdir();
     let (data, weights, onnx) = trained_and_exported(tmp.path(), "fusion");
-    let side = json(&tmp.path().join("runs/train/t/model.json"));
+    let side = read_json(&tmp.path().join("runs/train/t/model.json"));
     assert_eq!(side["branches"], "fusion");
     assert_eq!(side["model_io_version"], 1);
     assert_eq!(side["run_id"], "t");
@@ -129,18 +96,17 @@ fn val_gives_the_same_report_under_burn_and_tract() {
         burn.contains("(burn,") && tract.contains("(tract,"),
         "{burn}\n{tract}"
     );
-    let (b, t) = (json(&jb), json(&jt));
+    let (b, t) = (read_json(&jb), read_json(&jt));
     assert_eq!(b, t, "burn and tract reports differ");
     assert!(t["n"].as_u64().is_some_and(|n| n > 0 && n <= 40), "{t}");
     assert!(t["policy"]["approaches"].as_u64().is_some(), "{t}");
     // The per-frame CSV counts to the report's confusion matrix [[tn, fp], [fn, tp]].
-    let pred = std::fs::read_to_string(tmp.path().join("pred.csv")).unwrap_or_default();
+    let pred = read(&tmp.path().join("pred.csv"));
     let mut lines = pred.lines();
     let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
     let col = |name: &str| header.iter().position(|h| *h == name);
-    let (Some(ti), Some(pi)) = (col("truth"), col("predicted")) else {
-        panic!("pred.csv header lacks truth/predicted: {header:?}")
-    };
+    let ti = col("truth").expect("pred.csv has a truth column");
+    let pi = col("predicted").expect("pred.csv has a predicted column");
     assert!(col("scene").is_some(), "tags missing: {header:?}");
     let mut cm = [[0u64; 2]; 2];
     let mut rows = 0;
@@ -173,10 +139,7 @@ fn predict_reports_every_frame_and_single_frames() {
             "--json",
         ],
     );
-    let v: serde_json::Value = match serde_json::from_str(&out) {
-        Ok(v) => v,
-        Err(e) => panic!("predict --json is not JSON: {e}\n{out}"),
-    };
+    let v: serde_json::Value = serde_json::from_str(&out).expect("predict --json prints JSON");
     let frames = v["frames"].as_array().map(Vec::len).unwrap_or(0);
     assert_eq!(frames, 40, "{out}");
     let f = &v["frames"][0];
@@ -217,9 +180,7 @@ fn predict_reports_every_frame_and_single_frames() {
 fn predict_refuses_a_file_that_is_not_a_contract_model() {
     let tmp = tempdir();
     let bad = tmp.path().join("bad.onnx");
-    if let Err(e) = std::fs::write(&bad, b"not a protobuf at all") {
-        panic!("{e}");
-    }
+    write(&bad, b"not a protobuf at all");
     let err = curbfuse_fails(
         tmp.path(),
         &[

@@ -1,5 +1,5 @@
 //! CLI tests: lidar_cli — `curbfuse lidar simulate | detect | eval` on tiny synthetic scans.
-use crate::util::{curbfuse, curbfuse_fails, curbfuse_ok, tempdir};
+use crate::util::{curbfuse, curbfuse_fails, curbfuse_ok, read, read_json, tempdir, write};
 
 const SMALL: [&str; 4] = ["--lasers", "24", "--azimuth-step-deg", "0.5"];
 
@@ -15,7 +15,7 @@ fn simulate_detect_eval_round_trip() {
     let s = curbfuse_ok(d.path(), &args);
     assert!(s.contains("2 synthetic frames (1 urban, 1 highway)"), "{s}");
     let bin = out.join("velodyne/000000.bin");
-    let size = std::fs::metadata(&bin).map(|m| m.len()).unwrap_or(0);
+    let size = std::fs::metadata(&bin).unwrap().len();
     assert!(size > 0 && size.is_multiple_of(16), "{size}");
     // Same seed → same bytes.
     let again = d.path().join("sim2");
@@ -26,8 +26,8 @@ fn simulate_detect_eval_round_trip() {
     args2.extend(SMALL);
     curbfuse_ok(d.path(), &args2);
     assert_eq!(
-        std::fs::read(&bin).ok(),
-        std::fs::read(again.join("velodyne/000000.bin")).ok()
+        std::fs::read(&bin).unwrap(),
+        std::fs::read(again.join("velodyne/000000.bin")).unwrap()
     );
 
     let csv = d.path().join("c.csv");
@@ -39,7 +39,7 @@ fn simulate_detect_eval_round_trip() {
             "lidar", "detect", "--in", &b, "--out", &c, "--plot", "bev.png",
         ],
     );
-    let text = std::fs::read_to_string(&csv).unwrap_or_default();
+    let text = read(&csv);
     assert!(
         text.starts_with("x,y,z,ring,height_above_road_m\n"),
         "{text}"
@@ -65,11 +65,7 @@ fn simulate_detect_eval_round_trip() {
         ],
     );
     assert!(s.contains("SYNTHETIC"), "{s}");
-    let j: serde_json::Value =
-        match std::fs::read(d.path().join("e.json")).map(|b| serde_json::from_slice(&b)) {
-            Ok(Ok(v)) => v,
-            other => panic!("bad eval json: {other:?}"),
-        };
+    let j = read_json(&d.path().join("e.json"));
     assert_eq!(j["frames"], 2);
     assert_eq!(j["synthetic"], true);
     for m in ["igpr", "ransac"] {
@@ -85,13 +81,13 @@ fn simulate_detect_eval_round_trip() {
 #[test]
 fn bad_scans_exit_2_with_the_reason() {
     let d = tempdir();
-    std::fs::write(d.path().join("t.bin"), [0u8; 16 * 2 + 3]).ok();
+    write(&d.path().join("t.bin"), [0u8; 16 * 2 + 3]);
     let e = curbfuse_fails(d.path(), &["lidar", "detect", "--in", "t.bin"], 2);
     assert!(
         e.contains("t.bin") && e.contains("truncated record 2"),
         "{e}"
     );
-    std::fs::write(d.path().join("f.csv"), "x,y,z\n1,2,-1.7\n1,2\n").ok();
+    write(&d.path().join("f.csv"), "x,y,z\n1,2,-1.7\n1,2\n");
     let e = curbfuse_fails(d.path(), &["lidar", "detect", "--in", "f.csv"], 2);
     assert!(
         e.contains("f.csv:3") && e.contains("wrong field count"),
@@ -115,16 +111,10 @@ fn csv_with_nan_is_read_and_counted() {
         s.push_str(&format!("{},{},-1.73,1\n", 8.0 * a.cos(), 8.0 * a.sin()));
     }
     s.push_str("nan,1,2,0\n");
-    std::fs::write(d.path().join("n.csv"), s).ok();
-    let out = curbfuse(
+    write(&d.path().join("n.csv"), s);
+    let so = curbfuse_ok(
         d.path(),
         &["lidar", "detect", "--in", "n.csv", "--out", "o.csv"],
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let so = String::from_utf8_lossy(&out.stdout);
     assert!(so.contains("200 points (1 NaN skipped"), "{so}");
 }

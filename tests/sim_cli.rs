@@ -1,19 +1,10 @@
 //! CLI tests: sim_cli — `curbfuse simulate` end to end.
-use crate::util::{curbfuse, curbfuse_fails, curbfuse_ok, tempdir};
-
-fn read(p: &std::path::Path) -> String {
-    match std::fs::read_to_string(p) {
-        Ok(s) => s,
-        Err(e) => panic!("{}: {e}", p.display()),
-    }
-}
+use crate::util::{curbfuse, curbfuse_fails, curbfuse_ok, read, tempdir, write};
 
 fn small_config(dir: &std::path::Path) -> std::path::PathBuf {
     let p = dir.join("small.toml");
     let text = "frames_per_session = 12\n[camera]\nwidth = 64\nheight = 64\n";
-    if let Err(e) = std::fs::write(&p, text) {
-        panic!("{e}");
-    }
+    write(&p, text);
     p
 }
 
@@ -56,17 +47,11 @@ fn simulate_writes_a_dataset() {
         .filter_map(|l| l.split(',').nth(2))
         .collect();
     assert_eq!(sessions.len(), 3, "{sessions:?}");
-    let images = match std::fs::read_dir(out.join("images")) {
-        Ok(rd) => rd.count(),
-        Err(e) => panic!("{e}"),
-    };
+    let images = std::fs::read_dir(out.join("images")).unwrap().count();
     assert_eq!(images, 30);
     for l in cam.lines().skip(1) {
         let path = l.split(',').next().unwrap_or_default();
-        let img = match image::open(out.join(path)) {
-            Ok(i) => i,
-            Err(e) => panic!("{path}: {e}"),
-        };
+        let img = image::open(out.join(path)).expect(path);
         assert_eq!((img.width(), img.height()), (64, 64));
     }
 
@@ -154,9 +139,7 @@ fn bad_config_exits_2_naming_the_key() {
         ("positive_fraction = \"half\"\n", "positive_fraction"),
     ] {
         let p = tmp.path().join("bad.toml");
-        if let Err(e) = std::fs::write(&p, text) {
-            panic!("{e}");
-        }
+        write(&p, text);
         let p_s = p.to_string_lossy().into_owned();
         let err = curbfuse_fails(
             tmp.path(),

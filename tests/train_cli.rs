@@ -4,54 +4,14 @@ use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
-use crate::util::{curbfuse, curbfuse_fails, curbfuse_ok, tempdir};
-
-/// A few-second config: tiny widths, 2 threads.
-const TINY: &str = r#"
-[model]
-conv_channels = [4, 4, 4, 4, 4]
-ann_widths = [8, 8]
-head_widths = [16]
-
-[train]
-epochs = 3
-batch_size = 8
-lr = 0.003
-threads = 2
-seed = 7
-"#;
-
-fn write(path: &Path, text: &str) {
-    if let Err(e) = std::fs::write(path, text) {
-        panic!("writing {}: {e}", path.display());
-    }
-}
-
-fn read(path: &Path) -> String {
-    match std::fs::read_to_string(path) {
-        Ok(s) => s,
-        Err(e) => panic!("reading {}: {e}", path.display()),
-    }
-}
+use crate::util::{
+    TINY, curbfuse_exits, curbfuse_fails, curbfuse_ok, read, read_json, simulated, tempdir,
+    tiny_config, write,
+};
 
 /// A simulated dataset of `frames` frames in `dir/data`, and the tiny config in `dir/tiny.toml`.
 fn setup(dir: &Path, frames: u32) -> (PathBuf, PathBuf) {
-    let data = dir.join("data");
-    curbfuse_ok(
-        dir,
-        &[
-            "simulate",
-            "--out",
-            &data.display().to_string(),
-            "--frames",
-            &frames.to_string(),
-            "--seed",
-            "3",
-        ],
-    );
-    let cfg = dir.join("tiny.toml");
-    write(&cfg, TINY);
-    (data, cfg)
+    (simulated(dir, frames, 3), tiny_config(dir))
 }
 
 fn train_args<'a>(data: &'a str, cfg: &'a str, name: &'a str) -> Vec<&'a str> {
@@ -85,15 +45,12 @@ fn results_without_time(run: &Path) -> Vec<String> {
 /// logits of a fixed pseudo-random batch, plus the epoch recorded. (Raw checkpoint bytes carry
 /// burn's per-process random parameter ids, so they differ between identical runs.)
 fn sections(path: &Path) -> (Vec<u32>, u64) {
-    let trained = match curb_model::Trained::load(path) {
-        Ok(t) => t,
-        Err(e) => panic!("{}: {e}", path.display()),
-    };
+    let trained =
+        curb_model::Trained::load(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let batch = curb_model::bench::synthetic_batch(3);
-    let logits = match trained.try_logits(&batch.images, &batch.leddar, batch.n) {
-        Ok(l) => l,
-        Err(e) => panic!("{}: {e}", path.display()),
-    };
+    let logits = trained
+        .try_logits(&batch.images, &batch.leddar, batch.n)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let bits = logits.iter().flatten().map(|v| v.to_bits()).collect();
     (bits, trained.header.progress.epoch as u64)
 }
@@ -133,8 +90,7 @@ fn tiny_model_trains_and_loss_falls() {
         matches!((first, last), (Some(a), Some(b)) if b < a),
         "train loss did not fall: {csv}"
     );
-    let m: serde_json::Value =
-        serde_json::from_str(&read(&run.join("metrics.json"))).unwrap_or(serde_json::Value::Null);
+    let m = read_json(&run.join("metrics.json"));
     for k in ["epoch", "n", "accuracy", "classes", "confusion"] {
         assert!(m.get(k).is_some(), "metrics.json lacks {k}: {m}");
     }
@@ -177,11 +133,8 @@ fn without_data_the_builtin_default_is_simulated_at_the_configured_frame_interva
         "s",
         "--no-export",
     ];
-    let stderr = |o: std::process::Output| {
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        String::from_utf8_lossy(&o.stderr).into_owned()
-    };
-    let first = stderr(curbfuse(tmp.path(), &args));
+    let stderr = |o: std::process::Output| String::from_utf8_lossy(&o.stderr).into_owned();
+    let first = stderr(curbfuse_exits(tmp.path(), &args, 0));
     assert!(first.contains("simulating"), "{first}");
     let ds = tmp.path().join(format!(
         "runs/datasets/default-40-0-500ms-sim{}",
@@ -197,9 +150,8 @@ fn without_data_the_builtin_default_is_simulated_at_the_configured_frame_interva
     let cam = read(&ds.join("camera.csv"));
     let header: Vec<&str> = cam.lines().next().unwrap_or("").split(',').collect();
     let col = |name: &str| header.iter().position(|h| *h == name);
-    let (Some(ts), Some(sess)) = (col("timestamp_ms"), col("session")) else {
-        panic!("camera.csv lacks timestamp_ms/session: {header:?}")
-    };
+    let ts = col("timestamp_ms").expect("camera.csv has a timestamp_ms column");
+    let sess = col("session").expect("camera.csv has a session column");
     let rows: Vec<Vec<&str>> = cam
         .lines()
         .skip(1)
@@ -211,7 +163,7 @@ fn without_data_the_builtin_default_is_simulated_at_the_configured_frame_interva
         .map(|w| w[1][ts].parse::<i64>().unwrap_or(0) - w[0][ts].parse::<i64>().unwrap_or(0));
     assert_eq!(gap, Some(500), "{cam}");
     // The run reuses the dataset the second time.
-    let again = stderr(curbfuse(tmp.path(), &args));
+    let again = stderr(curbfuse_exits(tmp.path(), &args, 0));
     assert!(!again.contains("simulating"), "{again}");
 }
 
@@ -241,16 +193,13 @@ fn check_resume(dir: &Path, data: &str, cfg_text: &str, tag: &str) -> PathBuf {
     );
 
     // Kill a run once its first epoch is reported, then resume it.
-    let mut child = match Command::new(env!("CARGO_BIN_EXE_curbfuse"))
+    let mut child = Command::new(env!("CARGO_BIN_EXE_curbfuse"))
         .args(train_args(data, &f, &cut_name))
         .current_dir(dir)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
-    {
-        Ok(c) => c,
-        Err(e) => panic!("spawn: {e}"),
-    };
+        .expect("spawn curbfuse train");
     if let Some(err) = child.stderr.take() {
         for line in BufReader::new(err).lines().map_while(Result::ok) {
             if line.starts_with("epoch   1") {
@@ -343,12 +292,9 @@ fn a_weight_average_is_validated_kept_and_resumed() {
     let batch = curb_model::bench::synthetic_batch(3);
     let logits = |section: &str| {
         let device = curb_model::default_device();
-        match curb_model::Trained::load_section(&last, section, &device)
+        curb_model::Trained::load_section(&last, section, &device)
             .and_then(|t| t.try_logits(&batch.images, &batch.leddar, batch.n))
-        {
-            Ok(l) => l,
-            Err(e) => panic!("{}: {e}", last.display()),
-        }
+            .unwrap_or_else(|e| panic!("{}: {e}", last.display()))
     };
     assert_ne!(
         logits("model"),
@@ -394,12 +340,11 @@ fn a_non_finite_loss_stops_with_a_clear_message() {
         &cfg,
         &format!("{TINY}\n[preprocess.image]\nmean = 0.0\nstd = 1e-45\n"),
     );
-    let out = curbfuse(
+    let err = curbfuse_fails(
         tmp.path(),
         &train_args(&data.display().to_string(), &cfg.display().to_string(), "n"),
+        1,
     );
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("loss became"), "{err}");
 }
 
@@ -434,10 +379,7 @@ fn compare_writes_one_row_per_model_and_the_igpr_baseline() {
         "{csv}"
     );
     for line in csv.lines().skip(1) {
-        let acc: f64 = match line.split(',').nth(2).map(str::parse) {
-            Some(Ok(a)) => a,
-            _ => panic!("no accuracy in {line}"),
-        };
+        let acc: f64 = line.split(',').nth(2).expect(line).parse().expect(line);
         assert!((0.0..=1.0).contains(&acc), "{line}");
     }
     assert!(read(&dir.join("compare.md")).contains("| igpr-baseline |"));
