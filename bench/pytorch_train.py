@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """FusionNet's training step in PyTorch on the CPU: the reference for `curbfuse bench train`.
 
-The same network as curb-model (shared/DESIGN.md): 5 x (conv 3x3, stride 2, pad 1 -> ReLU)
+The same network as curb-model's default FusionNet: 5 x (conv 3x3, stride 2, pad 1 -> ReLU)
 24/36/48/64/64 on [N,1,225,225]; Leddar 4 x (Linear -> ReLU) 64/64/32/32 on [N,16]; concat
 4128 -> FC 100 -> FC 50 -> FC 2; softmax cross-entropy; AdamW (lr 1e-3, weight decay 1e-4).
 Synthetic batches, like the Rust benchmark. PyTorch is not a project dependency:

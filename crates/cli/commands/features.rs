@@ -78,7 +78,7 @@ fn leddar_records(ds: &Dataset) -> anyhow::Result<&[LeddarRecord]> {
     }
 }
 
-/// Baseline predictions for the lead's `compare`: fit the iGPR logistic baseline on the
+/// Baseline predictions for `curbfuse compare`: fit the iGPR logistic baseline on the
 /// features of `train` (features + labels) and predict `val`.
 pub fn baseline(
     train: &[(LeddarFeatures, Label)],

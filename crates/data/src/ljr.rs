@@ -1,5 +1,5 @@
 //! LeddarSDK LJR record reader (JSON lines), as accepted by curbfuse; data_specs/ljr.md is the
-//! normative description and data_specs/examples/ljr/ holds a real example.
+//! normative description and data_specs/examples/walker-ljr/ a dataset of two example records.
 //!
 //! Line 1 is the header `{"type":"header","format":"ljr","version":1,…}`, line 2 the properties
 //! `{"type":"properties","channel_count":16,"distance_unit":"m",…}`, then one

@@ -1,4 +1,4 @@
-//! ONNX export of a trained FusionNet per the model I/O contract (shared/DESIGN.md, data_specs/):
+//! ONNX export of a trained FusionNet per the model I/O contract (data_specs/model-io.md):
 //! inputs `image` f32 `[batch, 1, 225, 225]` and/or `leddar` f32 `[batch, 16]`, output `logits`
 //! f32 `[batch, 2]`, contract metadata in `metadata_props` and a `model.json` sidecar.
 //!

@@ -1,10 +1,10 @@
 //! FusionNet: a CNN branch for the gray camera frame, an ANN branch for the 16 Leddar channels,
 //! their features concatenated and classified by a small fully connected head (2 logits).
 //!
-//! Defaults follow shared/DESIGN.md: 5 × (conv 3×3, stride 2, pad 1 → ReLU [→ BatchNorm]) with
-//! 24/36/48/64/64 channels (225 → 113 → 57 → 29 → 15 → 8, flatten 64·8·8 = 4096); Leddar
-//! 4 × (Linear → ReLU) 64/64/32/32; head concat → FC 100 → FC 50 → FC 2. `camera` and `leddar`
-//! ablations keep the same head on one branch.
+//! Defaults: 5 × (conv 3×3, stride 2, pad 1 → ReLU [→ BatchNorm]) with 24/36/48/64/64 channels
+//! (225 → 113 → 57 → 29 → 15 → 8, flatten 64·8·8 = 4096); Leddar 4 × (Linear → ReLU)
+//! 64/64/32/32; head concat → FC 100 → FC 50 → FC 2. `camera` and `leddar` ablations keep the
+//! same head on one branch.
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, Linear, LinearConfig, PaddingConfig2d};
 use burn::prelude::*;
@@ -311,7 +311,7 @@ mod tests {
     }
 
     #[test]
-    fn default_widths_match_the_design() {
+    fn default_widths_match_the_module_doc() {
         let c = FusionNetConfig::new();
         assert_eq!(c.feature_side(), 8);
         assert_eq!(c.camera_features(), 4096);
