@@ -260,7 +260,7 @@ pub fn resolve(path: &Path) -> PathBuf {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::model::Branches;
     use burn::prelude::Device;
@@ -279,7 +279,8 @@ mod tests {
         }
     }
 
-    fn tiny() -> FusionNetConfig {
+    /// A FusionNet config small enough to build and checkpoint in a blink (curb-model's tests).
+    pub(crate) fn tiny() -> FusionNetConfig {
         FusionNetConfig::new()
             .with_conv_channels(vec![2, 2])
             .with_ann_widths(vec![4])
@@ -288,7 +289,7 @@ mod tests {
 
     #[test]
     fn roundtrip_keeps_weights_exactly() -> Result<()> {
-        let dir = tempfile::tempdir().map_err(|e| Error::io("tmp", e))?;
+        let dir = tempfile::tempdir().unwrap();
         let device = Device::flex();
         let net = tiny().init(&device);
         let ck = Checkpoint {

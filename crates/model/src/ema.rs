@@ -112,20 +112,13 @@ impl ModuleMapper for Blend {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::FusionNetConfig;
-
-    fn tiny() -> FusionNetConfig {
-        FusionNetConfig::new()
-            .with_conv_channels(vec![2, 2])
-            .with_ann_widths(vec![4])
-            .with_head_widths(vec![3])
-    }
+    use crate::checkpoint::tests::tiny;
 
     fn floats(m: &FusionNet) -> Vec<f32> {
         let mut c = Collect(Vec::new());
         m.visit(&mut c);
         c.0.into_iter()
-            .flat_map(|d| d.try_into_vec::<f32>().unwrap_or_default())
+            .flat_map(|d| d.try_into_vec::<f32>().unwrap())
             .collect()
     }
 

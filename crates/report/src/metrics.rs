@@ -301,7 +301,7 @@ mod tests {
     #[test]
     fn json_has_the_documented_keys() {
         let r = evaluate(&[p(Label::Positive, Label::Positive, "day")]);
-        let v: serde_json::Value = serde_json::from_str(&r.to_json()).unwrap_or_default();
+        let v: serde_json::Value = serde_json::from_str(&r.to_json()).unwrap();
         for key in ["n", "accuracy", "classes", "confusion", "slices"] {
             assert!(v.get(key).is_some(), "missing {key}");
         }
