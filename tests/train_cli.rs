@@ -120,7 +120,7 @@ fn without_data_the_builtin_default_is_simulated_at_the_configured_frame_interva
     let cfg = tmp.path().join("sparse.toml");
     write(
         &cfg,
-        &format!("{TINY}\n[data]\nframes = 40\nsim_frame_interval_ms = 500\n"),
+        format!("{TINY}\n[data]\nframes = 40\nsim_frame_interval_ms = 500\n"),
     );
     let c = cfg.display().to_string();
     let args = [
@@ -253,7 +253,7 @@ fn resume_after_a_kill_reproduces_the_uninterrupted_run() {
 
     // Resuming with a different config names what differs.
     let other = tmp.path().join("other.toml");
-    write(&other, &TINY.replace("lr = 0.003", "lr = 0.01"));
+    write(&other, TINY.replace("lr = 0.003", "lr = 0.01"));
     let err = curbfuse_fails(
         tmp.path(),
         &[
@@ -338,7 +338,7 @@ fn a_non_finite_loss_stops_with_a_clear_message() {
     let cfg = tmp.path().join("nan.toml");
     write(
         &cfg,
-        &format!("{TINY}\n[preprocess.image]\nmean = 0.0\nstd = 1e-45\n"),
+        format!("{TINY}\n[preprocess.image]\nmean = 0.0\nstd = 1e-45\n"),
     );
     let err = curbfuse_fails(
         tmp.path(),

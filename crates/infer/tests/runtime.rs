@@ -2,6 +2,7 @@
 //! contract: inputs `image` `[batch,1,225,225]` / `leddar` `[batch,16]`, output `logits`
 //! `[batch,2]`. The graphs are small enough that the expected logits are computed here by hand:
 //! `logits = concat(mean(image), leddar) · W + b`.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 use std::path::Path;
 
 use curb_data::preprocess::IMAGE_PIXELS;

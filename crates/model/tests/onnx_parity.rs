@@ -2,6 +2,7 @@
 //! gives the burn model's logits to ≤ 1e-4 max abs difference, for fusion and single-branch
 //! models (with and without BatchNorm), at batch 1 and batch > 1, on random and on structured
 //! image-like frames.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 use burn::module::Module;
 use burn::prelude::*;
 use curb_data::preprocess::IMAGE_PIXELS;
