@@ -232,7 +232,7 @@ pub fn resolve(path: &Path) -> PathBuf {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::model::Branches;
     use burn::prelude::Device;
@@ -252,7 +252,8 @@ mod tests {
         }
     }
 
-    fn tiny() -> FusionNetConfig {
+    /// A FusionNet config small enough to build and checkpoint in a blink (curb-model's tests).
+    pub(crate) fn tiny() -> FusionNetConfig {
         FusionNetConfig::new()
             .with_conv_channels(vec![2, 2])
             .with_ann_widths(vec![4])
@@ -261,7 +262,7 @@ mod tests {
 
     #[test]
     fn roundtrip_keeps_weights_exactly() -> Result<()> {
-        let dir = tempfile::tempdir().map_err(|e| Error::io("tmp", e))?;
+        let dir = tempfile::tempdir().unwrap();
         let device = Device::flex();
         let net = tiny().init(&device);
         let ck = Checkpoint {
@@ -299,9 +300,7 @@ mod tests {
             header: header(tiny()),
             sections: vec![("model".into(), vec![1, 2, 3])],
         };
-        let Ok(bytes) = ck.to_bytes() else {
-            panic!("serialize")
-        };
+        let bytes = ck.to_bytes().expect("serialize");
         assert!(Checkpoint::from_bytes(&bytes[..bytes.len() - 1], p).is_err());
         assert!(Checkpoint::from_bytes(&bytes, p).is_ok());
     }

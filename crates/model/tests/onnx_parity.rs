@@ -2,6 +2,7 @@
 //! gives the burn model's logits to ≤ 1e-4 max abs difference, for fusion and single-branch
 //! models (with and without BatchNorm), at batch 1 and batch > 1, on random and on structured
 //! image-like frames.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 use burn::module::Module;
 use burn::prelude::*;
 use curb_data::preprocess::IMAGE_PIXELS;
@@ -55,10 +56,11 @@ fn burn_logits(net: &FusionNet, b: &Batch, br: Branches) -> Vec<[f32; 2]> {
             &device,
         )
     });
-    let v: Vec<f32> = match net.forward(img, led).into_data().try_into_vec::<f32>() {
-        Ok(v) => v,
-        Err(e) => panic!("burn logits: {e:?}"),
-    };
+    let v: Vec<f32> = net
+        .forward(img, led)
+        .into_data()
+        .try_into_vec::<f32>()
+        .expect("burn logits are f32");
     v.chunks_exact(2).map(|c| [c[0], c[1]]).collect()
 }
 
