@@ -5,6 +5,8 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
+use curb_igpr::robust::median;
+use curb_igpr::score::{ChannelTruth, FrameTruth, Scorer};
 use curb_igpr::{FeatureExtractor, GpParams, LeddarParams, Theta};
 use curb_sim::Simulator;
 
@@ -104,17 +106,24 @@ pub fn gp_problem(n: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
     (x, y, xs)
 }
 
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
+/// The simulator's truth of one frame, as the scorer reads it.
+fn truth_of(t: &curb_sim::FrameTruth) -> FrameTruth {
+    let lt = &t.leddar;
+    let mut out = FrameTruth {
+        step_height_m: f64::from(t.step_height_m),
+        step_distance_m: t.step_distance_m.map(f64::from),
+        wall_distance_m: t.wall_distance_m.map(f64::from),
+        ..FrameTruth::default()
+    };
+    for (c, ch) in out.channels.iter_mut().enumerate() {
+        *ch = ChannelTruth {
+            spurious: lt.spurious[c],
+            true_range_m: f64::from(lt.true_range_m[c]),
+            depression_deg: f64::from(lt.depression_deg[c]),
+            pavement: lt.surface[c] == curb_sim::Surface::Pavement,
+        };
     }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    })
+    out
 }
 
 fn time_ms<T>(reps: usize, mut f: impl FnMut() -> anyhow::Result<T>) -> anyhow::Result<f64> {
@@ -124,7 +133,7 @@ fn time_ms<T>(reps: usize, mut f: impl FnMut() -> anyhow::Result<T>) -> anyhow::
         std::hint::black_box(f()?);
         t.push(t0.elapsed().as_secs_f64() * 1e3);
     }
-    Ok(median(t).unwrap_or(0.0))
+    Ok(median(&t))
 }
 
 /// Run the benchmark; prints a summary and returns the numbers.
@@ -138,16 +147,6 @@ pub fn bench_igpr(args: &Args) -> anyhow::Result<BenchIgprResult> {
     let sim = Simulator::new(cfg.clone()).map_err(sim_error)?;
     let geom = cfg.leddar.geometry();
     let ex = FeatureExtractor::new(&geom, params)?;
-    // Footprint of the beams on flat ground: an edge outside it cannot be seen.
-    let h = geom.mount_height_m;
-    let foot: Vec<f64> = geom
-        .channel_depression_deg
-        .iter()
-        .map(|a| h / a.to_radians().tan())
-        .collect();
-    let (fmin, fmax) = foot
-        .iter()
-        .fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
 
     let mut frames = Vec::with_capacity(args.frames as usize);
     let mut scratch = curb_sim::Scratch::default();
@@ -166,62 +165,12 @@ pub fn bench_igpr(args: &Args) -> anyhow::Result<BenchIgprResult> {
     }
     let us_per_frame = 1e6 * best / frames.len().max(1) as f64;
 
-    let (mut dh, mut dd) = (Vec::new(), Vec::new());
-    let (mut step_frames, mut step_detected, mut false_steps, mut flat) = (0, 0, 0, 0);
-    let (mut spur, mut spur_hit, mut spur_off, mut spur_off_hit) = (0, 0, 0, 0);
-    let (mut pave, mut pave_bad) = (0usize, 0usize);
-    let mut undefined = 0;
+    let mut scorer = Scorer::new(&geom);
     for f in &frames {
         let a = ex.analyse(&f.leddar.distances)?;
-        let t = &f.truth;
-        if a.features.status != curb_igpr::leddar::FeatureStatus::Ok {
-            undefined += 1;
-        }
-        let det = a.features.step_detected == Some(true);
-        let in_view = t.step_distance_m.map(f64::from);
-        let visible = in_view.is_some_and(|d| d > fmin && d < fmax - 0.05);
-        if visible && t.step_height_m >= 0.05 {
-            step_frames += 1;
-            if det {
-                step_detected += 1;
-                if let (Some(eh), Some(ed), Some(td)) = (
-                    a.features.step_height_m,
-                    a.features.step_distance_m,
-                    in_view,
-                ) {
-                    dh.push((eh - f64::from(t.step_height_m)).abs());
-                    dd.push((ed - td).abs());
-                }
-            }
-        } else if !visible && t.wall_distance_m.is_none_or(|w| f64::from(w) > fmax + 0.3) {
-            flat += 1;
-            if det {
-                false_steps += 1;
-            }
-        }
-        let Some(fit) = &a.fit else { continue };
-        for (k, p) in a.points.iter().enumerate() {
-            let c = p.channel;
-            let lt = &t.leddar;
-            if lt.spurious[c] {
-                spur += 1;
-                let hit = !fit.inliers[k];
-                spur_hit += usize::from(hit);
-                // Height of the spurious point above the true ground hit along the same beam.
-                let off = (f64::from(lt.true_range_m[c])
-                    - f64::from(f.leddar.distances[c].unwrap_or(0.0)))
-                    * f64::from(lt.depression_deg[c]).to_radians().sin();
-                if off > 0.03 {
-                    spur_off += 1;
-                    spur_off_hit += usize::from(hit);
-                }
-            } else if lt.surface[c] == curb_sim::Surface::Pavement {
-                pave += 1;
-                pave_bad += usize::from(!fit.inliers[k]);
-            }
-        }
+        scorer.add(&a, &f.leddar.distances, &truth_of(&f.truth));
     }
-    let ratio = |a: usize, b: usize| (b > 0).then(|| a as f64 / b as f64);
+    let acc = scorer.finish();
 
     // GP timings on the shared N-point problem.
     let (x, y, xs) = gp_problem(args.gp_n);
@@ -246,18 +195,18 @@ pub fn bench_igpr(args: &Args) -> anyhow::Result<BenchIgprResult> {
 
     let r = BenchIgprResult {
         frames: args.frames,
-        step_frames,
-        step_detected,
-        median_step_height_error_m: median(dh),
-        median_step_distance_error_m: median(dd),
-        false_step_frames: false_steps,
-        flat_frames: flat,
-        spurious_returns: spur,
-        outlier_recall: ratio(spur_hit, spur),
-        spurious_returns_off_ground: spur_off,
-        outlier_recall_off_ground: ratio(spur_off_hit, spur_off),
-        pavement_false_outlier_rate: ratio(pave_bad, pave),
-        undefined_frames: undefined,
+        step_frames: acc.step_frames,
+        step_detected: acc.step_detected,
+        median_step_height_error_m: acc.median_step_height_error_m,
+        median_step_distance_error_m: acc.median_step_distance_error_m,
+        false_step_frames: acc.false_step_frames,
+        flat_frames: acc.flat_frames,
+        spurious_returns: acc.spurious_returns,
+        outlier_recall: acc.outlier_recall(),
+        spurious_returns_off_ground: acc.spurious_returns_off_ground,
+        outlier_recall_off_ground: acc.outlier_recall_off_ground(),
+        pavement_false_outlier_rate: acc.pavement_false_outlier_rate(),
+        undefined_frames: acc.undefined_frames,
         us_per_frame,
         gp_n: args.gp_n,
         gp_fit_predict_ms,
@@ -277,7 +226,7 @@ pub fn bench_igpr(args: &Args) -> anyhow::Result<BenchIgprResult> {
         "  steps >= 5 cm in view: {} frames, detected {} ({}); median |dh| {} (goal <= 1.5 cm), median |dd| {} (goal <= 10 cm)",
         r.step_frames,
         r.step_detected,
-        pc(ratio(r.step_detected, r.step_frames)),
+        pc(acc.detection_rate()),
         cm(r.median_step_height_error_m),
         cm(r.median_step_distance_error_m)
     );

@@ -1,16 +1,12 @@
 //! `curbfuse features`: iGPR curb features of every Leddar frame of a dataset, as CSV (one row per
 //! frame: `session,timestamp_ms,label`, then the features; an empty cell where a feature is
 //! undefined), and optionally a PNG of one frame's profile.
-use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::Once;
 
 use anyhow::Context;
 use curb_data::{Dataset, Label, LeddarRecord};
-use curb_igpr::leddar::{FeatureStatus, LeddarAnalysis};
+use curb_igpr::leddar::FeatureStatus;
 use curb_igpr::{FeatureExtractor, LeddarFeatures, LeddarParams};
-use plotters::prelude::*;
-use plotters::style::FontStyle;
 
 use crate::bad_input;
 
@@ -146,162 +142,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             rec.session.as_deref().unwrap_or("-"),
             rec.label
         );
-        plot_frame(&path, &a, ds.geometry().mount_height_m, &title)?;
+        curb_igpr::plot::plot_frame(&path, &a, &title)?;
         println!("plot: {}", path.display());
     }
     Ok(())
 }
 
 fn write_csv(path: &Path, recs: &[LeddarRecord], feats: &[LeddarFeatures]) -> anyhow::Result<()> {
-    let tmp = path.with_extension("csv.tmp");
-    let write = || -> anyhow::Result<()> {
-        let f = std::fs::File::create(&tmp)?;
-        let mut w = csv::Writer::from_writer(std::io::BufWriter::new(f));
-        let mut header = vec!["session", "timestamp_ms", "label"];
-        header.extend(LeddarFeatures::CSV_COLUMNS);
-        w.write_record(&header)?;
-        for (r, f) in recs.iter().zip(feats) {
-            let mut row = vec![
-                r.session.clone().unwrap_or_default(),
-                r.timestamp_ms.map_or(String::new(), |t| t.to_string()),
-                r.label.to_string(),
-            ];
-            row.extend(f.csv_cells());
-            w.write_record(&row)?;
-        }
-        let mut inner = w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?;
-        inner.flush()?;
-        inner.get_ref().sync_all()?;
-        Ok(())
-    };
-    write().with_context(|| format!("{}: cannot write", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("{}: cannot rename into place", path.display()))?;
-    Ok(())
-}
-
-const FONT: &[u8] = include_bytes!("../../../assets/DejaVuSans.ttf");
-static FONT_ONCE: Once = Once::new();
-
-/// Draw points, the iGPR profile ±2σ, inliers vs outliers and the step into a PNG.
-pub fn plot_frame(
-    path: &Path,
-    a: &LeddarAnalysis,
-    mount_height_m: f64,
-    title: &str,
-) -> anyhow::Result<()> {
-    FONT_ONCE.call_once(|| {
-        // Without the font only the text is missing; the plot is still drawn.
-        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
-    });
-    let (w, h) = (900u32, 600u32);
-    let mut buf = vec![255u8; (w * h * 3) as usize];
-    let draw = |buf: &mut [u8]| -> Result<(), Box<dyn std::error::Error>> {
-        let root = BitMapBackend::with_buffer(buf, (w, h)).into_drawing_area();
-        root.fill(&WHITE)?;
-        let xmax = a.points.iter().map(|p| p.x_m).fold(1.0, f64::max) + 0.3;
-        let zmin = a.points.iter().map(|p| p.z_m).fold(-0.2, f64::min) - 0.05;
-        let zmax = a.points.iter().map(|p| p.z_m).fold(0.15, f64::max) + 0.05;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 22))
-            .margin(12)
-            .x_label_area_size(45)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.0..xmax, zmin..zmax)?;
-        chart
-            .configure_mesh()
-            .x_desc("forward distance x (m)")
-            .y_desc("height z above pavement (m)")
-            .draw()?;
-        let _ = mount_height_m;
-        if let Some(fit) = &a.fit {
-            let grid: Vec<f64> = (0..=200).map(|i| xmax * i as f64 / 200.0).collect();
-            let (m, v) = fit.predict(&grid);
-            let sn2 = fit.theta.sigma_n * fit.theta.sigma_n;
-            let band: Vec<(f64, f64)> = grid
-                .iter()
-                .zip(m.iter().zip(&v))
-                .map(|(&x, (&mu, &var))| (x, mu + 2.0 * (var + sn2).sqrt()))
-                .chain(
-                    grid.iter()
-                        .zip(m.iter().zip(&v))
-                        .rev()
-                        .map(|(&x, (&mu, &var))| (x, mu - 2.0 * (var + sn2).sqrt())),
-                )
-                .collect();
-            chart
-                .draw_series(std::iter::once(Polygon::new(
-                    band,
-                    RGBColor(120, 160, 230).mix(0.3).filled(),
-                )))?
-                .label("profile ±2σ")
-                .legend(|(x, y)| {
-                    Rectangle::new(
-                        [(x, y - 5), (x + 18, y + 5)],
-                        RGBColor(120, 160, 230).mix(0.3).filled(),
-                    )
-                });
-            chart
-                .draw_series(LineSeries::new(
-                    grid.iter().copied().zip(m.iter().copied()),
-                    BLUE.stroke_width(2),
-                ))?
-                .label("iGPR mean")
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLUE));
-            let inl: Vec<(f64, f64)> = a
-                .points
-                .iter()
-                .zip(&fit.inliers)
-                .filter(|(_, i)| **i)
-                .map(|(p, _)| (p.x_m, p.z_m))
-                .collect();
-            let out: Vec<(f64, f64)> = a
-                .points
-                .iter()
-                .zip(&fit.inliers)
-                .filter(|(_, i)| !**i)
-                .map(|(p, _)| (p.x_m, p.z_m))
-                .collect();
-            chart
-                .draw_series(
-                    inl.iter()
-                        .map(|&p| Circle::new(p, 5, GREEN.mix(0.9).filled())),
-                )?
-                .label("inliers")
-                .legend(|(x, y)| Circle::new((x + 9, y), 5, GREEN.filled()));
-            chart
-                .draw_series(out.iter().map(|&p| Cross::new(p, 7, RED.stroke_width(2))))?
-                .label("outliers")
-                .legend(|(x, y)| Cross::new((x + 9, y), 6, RED.stroke_width(2)));
-        } else {
-            chart.draw_series(
-                a.points
-                    .iter()
-                    .map(|p| Circle::new((p.x_m, p.z_m), 5, BLACK.filled())),
-            )?;
-        }
-        if let (Some(d), Some(hh)) = (a.features.step_distance_m, a.features.step_height_m) {
-            chart
-                .draw_series(std::iter::once(PathElement::new(
-                    vec![(d, 0.0), (d, -hh)],
-                    MAGENTA.stroke_width(3),
-                )))?
-                .label(format!("step {:.3} m at {:.2} m", hh, d))
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], MAGENTA));
-        }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()?;
-        root.present()?;
-        Ok(())
-    };
-    draw(&mut buf).map_err(|e| anyhow::anyhow!("{}: cannot draw: {e}", path.display()))?;
-    let img = image::RgbImage::from_raw(w, h, buf)
-        .ok_or_else(|| anyhow::anyhow!("{}: plot buffer has the wrong size", path.display()))?;
-    img.save(path)
-        .with_context(|| format!("{}: cannot write PNG", path.display()))?;
-    Ok(())
+    let mut w = csv::Writer::from_writer(Vec::new());
+    let mut header = vec!["session", "timestamp_ms", "label"];
+    header.extend(LeddarFeatures::CSV_COLUMNS);
+    w.write_record(&header)?;
+    for (r, f) in recs.iter().zip(feats) {
+        let mut row = vec![
+            r.session.clone().unwrap_or_default(),
+            r.timestamp_ms.map_or(String::new(), |t| t.to_string()),
+            r.label.to_string(),
+        ];
+        row.extend(f.csv_cells());
+        w.write_record(&row)?;
+    }
+    let bytes = w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?;
+    // An output failure is not bad input (exit 1, not 2): keep curb-data's error as text only.
+    curb_data::write::write_atomic(path, &bytes)
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .with_context(|| format!("{}: cannot write", path.display()))
 }

@@ -47,11 +47,7 @@ impl BaselineModel {
     /// Fit on labelled frames with L2 strength `l2` (≥ 0, on standardised inputs).
     pub fn fit(train: &[(LeddarFeatures, Label)], l2: f64) -> Result<Self> {
         if !(l2.is_finite() && l2 >= 0.0) {
-            return Err(Error::InvalidHyperParameter {
-                name: "l2",
-                value: l2,
-                reason: "must be finite and >= 0",
-            });
+            return Err(Error::invalid("l2", l2, "must be finite and >= 0"));
         }
         let n = train.len();
         let npos = train.iter().filter(|(_, l)| *l == Label::Positive).count();

@@ -36,10 +36,11 @@
 use curb_data::{LeddarDistances, LeddarGeometry, N_CHANNELS};
 use serde::{Deserialize, Serialize};
 
+use curb_gp::Theta;
+use curb_gp::igpr::{IgprFit, IgprParams, IgprValidParams, InitialSet, PriorMean};
+use curb_gp::robust::{huber_line, median};
+
 use crate::error::{Error, Result};
-use crate::gp::Theta;
-use crate::igpr::{IgprFit, IgprParams, IgprValidParams, InitialSet, PriorMean};
-use crate::robust::{huber_line, median};
 
 /// Leddar feature parameters (heights and lengths in metres).
 ///
@@ -276,11 +277,7 @@ pub struct FeatureExtractor {
 }
 
 fn bad(name: &'static str, value: f64, reason: &'static str) -> Error {
-    Error::InvalidHyperParameter {
-        name,
-        value,
-        reason,
-    }
+    Error::invalid(name, value, reason)
 }
 
 impl FeatureExtractor {
@@ -392,10 +389,11 @@ impl FeatureExtractor {
                 Some(v) => {
                     let v = f64::from(*v);
                     if !v.is_finite() {
-                        return Err(Error::NonFinite {
+                        return Err(curb_gp::Error::NonFinite {
                             what: "Leddar distance",
                             index: c,
-                        });
+                        }
+                        .into());
                     }
                     if v <= 0.0 {
                         return Err(bad(
@@ -468,7 +466,7 @@ impl FeatureExtractor {
         };
         let fit = match fit {
             Ok(f) => f,
-            Err(Error::TooFewPoints { .. }) => {
+            Err(curb_gp::Error::TooFewPoints { .. }) => {
                 return Ok(done(LeddarFeatures::missing(
                     n_no_echo,
                     FeatureStatus::TooFewPoints,

@@ -1,7 +1,9 @@
-//! Iterative Gaussian process regression (iGPR) after "Curb Detection and Mapping via Robust
-//! Iterative Gaussian Process Regression": an exact 1-D GP ([`gp`]), hyper-parameter learning
-//! ([`optimize`]), the robust iterative loop ([`igpr`]), Leddar M16 curb features ([`leddar`])
-//! and a feature-based baseline classifier ([`baseline`]).
+//! Leddar M16 curb features ([`leddar`]) and a feature-based baseline classifier ([`baseline`])
+//! on the iterative Gaussian process regression (iGPR) of "Curb Detection and Mapping via Robust
+//! Iterative Gaussian Process Regression". The generic GP/iGPR core lives in curb-gp and is
+//! re-exported here ([`gp`], [`igpr`], [`optimize`], [`robust`]), so `curb_igpr::GpParams` and
+//! friends keep their paths. [`score`] measures the features against ground truth; with the
+//! `plots` feature, `plot` draws a frame's analysis.
 //!
 //! ```
 //! use curb_igpr::{IgprParams, Theta};
@@ -23,15 +25,18 @@
 
 pub mod baseline;
 pub mod error;
-pub mod gp;
-pub mod igpr;
 pub mod leddar;
-pub mod optimize;
-pub mod robust;
+#[cfg(feature = "plots")]
+pub mod plot;
+pub mod score;
+
+pub use curb_gp::{gp, igpr, optimize, robust};
 
 pub use baseline::{BaselineModel, baseline_predict};
+/// The GP/iGPR core's error, wrapped by [`Error::Gp`].
+pub use curb_gp::Error as GpError;
+pub use curb_gp::{GpFit, GpParams, GpValidParams, Theta, ThetaBounds, log_marginal_likelihood};
+pub use curb_gp::{IgprFit, IgprParams, IgprValidParams, InitialSet, PriorMean, Profile};
+pub use curb_gp::{OptimizeReport, Optimizer};
 pub use error::{Error, Result};
-pub use gp::{GpFit, GpParams, GpValidParams, Theta, ThetaBounds, log_marginal_likelihood};
-pub use igpr::{IgprFit, IgprParams, IgprValidParams, InitialSet, PriorMean, Profile};
 pub use leddar::{FeatureExtractor, LeddarFeatures, LeddarParams, leddar_points};
-pub use optimize::{OptimizeReport, Optimizer};

@@ -1,5 +1,6 @@
 //! Leddar curb features on synthetic frames with a known step and injected spurious returns.
 use curb_data::{LeddarDistances, LeddarGeometry};
+use curb_igpr::GpError;
 use curb_igpr::leddar::{FeatureStatus, LeddarAnalysis};
 use curb_igpr::{Error, FeatureExtractor, LeddarParams};
 
@@ -137,21 +138,21 @@ fn bad_distances_and_geometry_are_typed_errors() {
     d[3] = Some(f32::NAN);
     assert!(matches!(
         ex.features(&d),
-        Err(Error::NonFinite { index: 3, .. })
+        Err(Error::Gp(GpError::NonFinite { index: 3, .. }))
     ));
     d[3] = Some(-1.0);
     assert!(matches!(
         ex.features(&d),
-        Err(Error::InvalidHyperParameter { .. })
+        Err(Error::Gp(GpError::InvalidHyperParameter { .. }))
     ));
     let mut bad = g.clone();
     bad.mount_height_m = 0.0;
     assert!(matches!(
         extractor(&bad),
-        Err(Error::InvalidHyperParameter {
+        Err(Error::Gp(GpError::InvalidHyperParameter {
             name: "mount_height_m",
             ..
-        })
+        }))
     ));
     bad = g.clone();
     bad.channel_depression_deg.pop();
@@ -162,7 +163,10 @@ fn bad_distances_and_geometry_are_typed_errors() {
     };
     assert!(matches!(
         FeatureExtractor::new(&g, p),
-        Err(Error::InvalidHyperParameter { name: "t_d", .. })
+        Err(Error::Gp(GpError::InvalidHyperParameter {
+            name: "t_d",
+            ..
+        }))
     ));
 }
 

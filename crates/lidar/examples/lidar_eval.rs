@@ -1,6 +1,6 @@
 //! Tuning and timing tool: simulate N frames in memory and score iGPR and RANSAC per scene
 //! (synthetic numbers), with a miss / false-positive breakdown:
-//! `cargo run -p curb-lidar --example lidar_eval -- FRAMES [SEED] [local|core]`.
+//! `cargo run -p curb-lidar --example lidar_eval -- FRAMES [SEED]`.
 //! Environment: `URBAN=1` urban frames only; `PLOT=1` BEV PNGs in /tmp; `BENCH=1` time detection
 //! only (wall and process CPU time; run with `RAYON_NUM_THREADS=1` for the one-core figure);
 //! parameter overrides `LE TD TM SF LL SN TOBS HTHR LS GAP TALL FMIN LG MARG`.
@@ -8,7 +8,6 @@ use std::time::Instant;
 
 use curb_lidar::eval::{self, Counts, EvalParams};
 use curb_lidar::pipeline::{self, DetectParams, Method};
-use curb_lidar::profile::Backend;
 use curb_lidar::sim::{self, SceneKind, SceneMix, SensorModel, Truth};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -16,9 +15,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let n: usize = a.get(1).and_then(|s| s.parse().ok()).unwrap_or(6);
     let seed: u64 = a.get(2).and_then(|s| s.parse().ok()).unwrap_or(0);
     let mut p = DetectParams::default();
-    if a.get(3).is_some_and(|s| s == "local") {
-        p.profile.backend = Backend::Local;
-    }
     let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
     if let Some(v) = env("LE") {
         p.profile.igpr.l_e = v;

@@ -1,25 +1,13 @@
 //! Bird's-eye-view PNG of one scan: road and obstacle points, true curb lines, correct and false
 //! curb detections. Drawn with plotters into an RGB buffer, saved with `image`.
 use std::path::Path;
-use std::sync::Once;
 
 use plotters::prelude::*;
-use plotters::style::FontStyle;
 
 use crate::candidates::CurbPoint;
 use crate::cloud::Point;
 use crate::error::{Error, Result};
 use crate::sim::Polyline;
-
-const FONT: &[u8] = include_bytes!("../../../assets/DejaVuSans.ttf");
-static FONT_ONCE: Once = Once::new();
-
-fn ensure_font() {
-    FONT_ONCE.call_once(|| {
-        // A failure leaves text undrawn but the plot itself intact.
-        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
-    });
-}
 
 /// What to draw.
 #[derive(Debug, Clone, Copy)]
@@ -49,7 +37,7 @@ fn err(path: &Path, e: impl std::fmt::Display) -> Error {
 
 /// Draw `bev` into a `size`×`size` PNG at `path`.
 pub fn bev_png(path: &Path, bev: &Bev, size: u32) -> Result<()> {
-    ensure_font();
+    curb_font::ensure_sans_serif();
     let (w, h) = (size, size);
     let mut buf = vec![255u8; (w * h * 3) as usize];
     let e = bev.extent_m;

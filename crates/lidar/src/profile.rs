@@ -8,7 +8,7 @@ use rayon::prelude::*;
 
 use crate::cloud::Point;
 use crate::error::{Error, Result};
-use crate::gp::{GroundFit, LocalIgpr};
+use crate::gp::{GroundFit, Igpr, IgprSettings};
 use crate::polar::{OUTSIDE, Partition, PolarGrid};
 
 /// Road-profile parameters.
@@ -30,8 +30,7 @@ use crate::polar::{OUTSIDE, Partition, PolarGrid};
 /// | `fill_min_neighbours` | 2 | reliable neighbours needed to fill a sector |
 /// | `fill_max_segments` | 30 | widest neighbour search, segments each side |
 /// | `obstacle_height_m` | 0.035 | above the road by more → obstacle |
-/// | `igpr` | [`LocalIgpr::default`] | iGPR thresholds and θ |
-/// | `backend` | `core` | iGPR implementation ([`Backend`]) |
+/// | `igpr` | [`IgprSettings::default`] | iGPR thresholds and θ |
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ProfileParams {
@@ -66,9 +65,7 @@ pub struct ProfileParams {
     /// Obstacle threshold above the road, metres.
     pub obstacle_height_m: f64,
     /// iGPR settings.
-    pub igpr: LocalIgpr,
-    /// iGPR implementation.
-    pub backend: Backend,
+    pub igpr: IgprSettings,
 }
 
 impl Default for ProfileParams {
@@ -89,8 +86,7 @@ impl Default for ProfileParams {
             fill_min_neighbours: 2,
             fill_max_segments: 30,
             obstacle_height_m: 0.035,
-            igpr: LocalIgpr::default(),
-            backend: Backend::Core,
+            igpr: IgprSettings::default(),
         }
     }
 }
@@ -469,22 +465,9 @@ fn lift(points: &[Point], part: &Partition, p: &ProfileParams, height: &mut [f32
     }
 }
 
-/// Which iGPR implementation fits the segments.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Backend {
-    /// This crate's compact iGPR ([`LocalIgpr`]).
-    Local,
-    /// curb-igpr's iGPR ([`crate::gp::CoreIgpr`]).
-    Core,
-}
-
-/// The ground fit the parameters ask for (`backend`, θ and thresholds from `igpr`).
+/// The ground fit the parameters ask for: curb-gp's iGPR with θ and thresholds from `igpr`.
 pub fn default_fit(p: &ProfileParams) -> Result<Box<dyn GroundFit>> {
-    Ok(match p.backend {
-        Backend::Local => Box::new(p.igpr),
-        Backend::Core => Box::new(crate::gp::CoreIgpr::new(&p.igpr)?),
-    })
+    Ok(Box::new(Igpr::new(&p.igpr)?))
 }
 
 /// Height of every point above the road model, metres.

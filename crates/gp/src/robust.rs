@@ -45,8 +45,8 @@ fn wls(x: &[f64], y: &[f64], w: &[f64]) -> (f64, f64) {
     (k, my - k * mx)
 }
 
-/// Median of a small slice (copied; NaN-free input).
-pub(crate) fn median(v: &[f64]) -> f64 {
+/// Median of a small slice (copied; NaN-free input); 0 for an empty slice.
+pub fn median(v: &[f64]) -> f64 {
     if v.is_empty() {
         return 0.0;
     }

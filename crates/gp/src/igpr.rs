@@ -2,7 +2,7 @@
 //! GP fit → test set near the SSV range → inlier test → repeat until the inlier set is stable.
 //!
 //! ```
-//! use curb_igpr::{IgprParams, Theta};
+//! use curb_gp::{IgprParams, Theta};
 //! // 30 points on a gentle slope, three of them spurious returns 0.3 above it.
 //! let x: Vec<f64> = (0..30).map(|i| i as f64 * 0.1).collect();
 //! let mut y: Vec<f64> = x.iter().map(|v| 0.05 * v).collect();
@@ -12,7 +12,7 @@
 //!     .check()?
 //!     .fit(&x, &y)?;
 //! assert_eq!(fit.inliers.iter().filter(|&&b| !b).count(), 3);
-//! Ok::<(), curb_igpr::Error>(())
+//! Ok::<(), curb_gp::Error>(())
 //! ```
 use serde::{Deserialize, Serialize};
 

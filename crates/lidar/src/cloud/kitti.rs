@@ -1,0 +1,111 @@
+//! KITTI velodyne `.bin`: little-endian f32 x, y, z, intensity per 16-byte record.
+use std::path::Path;
+
+use super::{Cloud, LaserTable, NO_RING, Point, finite, read_bytes, write_atomic};
+use crate::error::{Error, Result};
+
+fn f32_at(b: &[u8], o: usize) -> f32 {
+    f32::from_le_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]])
+}
+
+/// Read a KITTI velodyne `.bin` (little-endian f32 x, y, z, intensity per record). Rings are not
+/// stored in the format; they are recovered from `table`.
+pub fn read_kitti(path: &Path, table: &LaserTable) -> Result<Cloud> {
+    let b = read_bytes(path)?;
+    parse_kitti(path, &b, table)
+}
+
+/// Parse KITTI `.bin` bytes (see [`read_kitti`]); `path` is only used in errors.
+pub fn parse_kitti(path: &Path, b: &[u8], table: &LaserTable) -> Result<Cloud> {
+    if !b.len().is_multiple_of(16) {
+        return Err(Error::Truncated {
+            path: path.to_path_buf(),
+            record: b.len() / 16,
+            bytes: b.len(),
+            record_size: 16,
+        });
+    }
+    let mut cloud = Cloud {
+        points: Vec::with_capacity(b.len() / 16),
+        ..Cloud::default()
+    };
+    for rec in b.chunks_exact(16) {
+        let p = Point {
+            x: f32_at(rec, 0),
+            y: f32_at(rec, 4),
+            z: f32_at(rec, 8),
+            intensity: f32_at(rec, 12),
+            ring: NO_RING,
+        };
+        if finite(&p) {
+            cloud.points.push(p);
+        } else {
+            cloud.skipped_nan += 1;
+        }
+    }
+    table.assign_rings(&mut cloud.points);
+    Ok(cloud)
+}
+
+/// Write points as a KITTI velodyne `.bin` (rings are not stored by the format).
+pub fn write_kitti(path: &Path, points: &[Point]) -> Result<()> {
+    let mut b = Vec::with_capacity(points.len() * 16);
+    for p in points {
+        for v in [p.x, p.y, p.z, p.intensity] {
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    write_atomic(path, &b)
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use crate::cloud::test_points as pts;
+
+    #[test]
+    fn kitti_round_trip() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("a.bin");
+        let v = pts();
+        write_kitti(&p, &v).unwrap();
+        let c = read_kitti(&p, &LaserTable::hdl64e()).unwrap();
+        assert_eq!(c.points, v);
+        assert!(!c.ring_from_file);
+    }
+
+    #[test]
+    fn kitti_truncated_is_rejected() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("a.bin");
+        std::fs::write(&p, [0u8; 16 * 3 + 7]).unwrap();
+        let e = read_kitti(&p, &LaserTable::hdl64e()).unwrap_err();
+        assert!(matches!(e, Error::Truncated { record: 3, .. }), "{e}");
+        assert!(e.to_string().contains("truncated record 3"));
+    }
+
+    #[test]
+    fn kitti_nan_skipped_and_counted() {
+        let mut b = Vec::new();
+        for v in [
+            1.0f32,
+            2.0,
+            -1.0,
+            0.0,
+            f32::NAN,
+            2.0,
+            -1.0,
+            0.0,
+            3.0,
+            1.0,
+            -1.5,
+            0.0,
+        ] {
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+        let c = parse_kitti(Path::new("x.bin"), &b, &LaserTable::hdl64e()).unwrap();
+        assert_eq!(c.points.len(), 2);
+        assert_eq!(c.skipped_nan, 1);
+    }
+}
