@@ -126,3 +126,45 @@ pub fn plot_frame(path: &Path, a: &LeddarAnalysis, title: &str) -> Result<()> {
     img.save(path)
         .map_err(|e| plot_err(path, format!("cannot write PNG: {e}")))
 }
+
+#[cfg(test)]
+mod tests {
+    use curb_data::LeddarGeometry;
+
+    use crate::{FeatureExtractor, LeddarParams};
+
+    type R = std::result::Result<(), Box<dyn std::error::Error>>;
+
+    #[test]
+    fn plot_of_a_step_frame_is_a_drawn_png() -> R {
+        let g = LeddarGeometry::default();
+        let mut d = [None; curb_data::N_CHANNELS];
+        for (c, a) in g.channel_depression_deg.iter().enumerate() {
+            let (s, t) = (a.to_radians().sin(), a.to_radians().tan());
+            let drop = if g.mount_height_m / t > 1.0 {
+                0.12
+            } else {
+                0.0
+            };
+            d[c] = Some(((g.mount_height_m + drop) / s) as f32);
+        }
+        let a = FeatureExtractor::new(&g, LeddarParams::default())?.analyse(&d)?;
+        assert!(a.fit.is_some());
+        let dir = tempfile::tempdir()?;
+        let path = dir.path().join("frame.png");
+        super::plot_frame(&path, &a, "step frame")?;
+        let img = image::open(&path)?.to_rgb8();
+        assert_eq!(img.dimensions(), (900, 600));
+        // The iGPR mean is drawn in pure blue, the step in magenta.
+        let count = |c: [u8; 3]| img.pixels().filter(|p| p.0 == c).count();
+        assert!(count([0, 0, 255]) > 100, "no mean line");
+        assert!(count([255, 0, 255]) > 20, "no step marker");
+        // An unwritable path is an error, not a panic.
+        let bad = dir.path().join("missing").join("frame.png");
+        assert!(matches!(
+            super::plot_frame(&bad, &a, "x"),
+            Err(crate::Error::Plot { .. })
+        ));
+        Ok(())
+    }
+}
