@@ -1,11 +1,11 @@
 #!/usr/bin/env python3
 """onnxruntime latency on an exported curbfuse model, side by side with tract.
 
-Measures what `curbfuse bench --model` measures, with the same protocol: batch-1 latency
+Measures what `curbfuse bench onnx --model` measures, with the same protocol: batch-1 latency
 (median, p99; >= 300 runs or 3 s after 20 warm-up runs) and batch-32 throughput (>= 5 runs or
 3 s), one intra-op thread by default, on pseudo-random inputs in [-1, 1].
 
-With --curbfuse BIN it also runs `BIN bench --model MODEL --threads T --json ...` in the same
+With --curbfuse BIN it also runs `BIN bench onnx --model MODEL --threads T --json ...` in the same
 run, or reads a tract result from --tract-json FILE, and prints the tract/onnxruntime ratio
 (latency ratio > 1 = tract slower).
 
@@ -68,7 +68,7 @@ def main():
     if a.curbfuse:
         with tempfile.NamedTemporaryFile(suffix=".json") as f:
             subprocess.run(
-                [a.curbfuse, "bench", "--model", a.model, "--threads", str(a.threads), "--json", f.name],
+                [a.curbfuse, "bench", "onnx", "--model", a.model, "--threads", str(a.threads), "--json", f.name],
                 check=True,
             )
             tract = json.load(open(f.name))

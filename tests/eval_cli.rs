@@ -187,7 +187,7 @@ fn printing_into_a_closed_pipe_stops_quietly() {
 
 #[cfg(feature = "train")]
 #[test]
-fn predict_streams_into_a_closed_pipe_without_a_panic() {
+fn predict_streams_into_a_closed_pipe_and_into_a_file() {
     let tmp = tempdir();
     let dir = tmp.path();
     let data = simulate(dir, "data", "60", "5");
@@ -206,4 +206,41 @@ fn predict_streams_into_a_closed_pipe_without_a_panic() {
     );
     assert_eq!(code, Some(0), "{err}");
     assert!(!err.contains("panicked"), "{err}");
+
+    // `--json FILE` writes the same frames to a file.
+    let file = dir.join("frames.json");
+    let f = file.display().to_string();
+    let out = curbfuse_ok(
+        dir,
+        &[
+            "predict",
+            "--model",
+            "runs/train/t/best.onnx",
+            "--data",
+            &data,
+            "--json",
+            &f,
+        ],
+    );
+    assert!(out.contains("frames written to"), "{out}");
+    let v = json(&file);
+    assert_eq!(v["frames"].as_array().map(Vec::len), Some(60), "{v}");
+
+    // The device benchmark is `bench onnx`.
+    let b = dir.join("bench.json");
+    curbfuse_ok(
+        dir,
+        &[
+            "bench",
+            "onnx",
+            "--model",
+            "runs/train/t/best.onnx",
+            "--json",
+            &b.display().to_string(),
+        ],
+    );
+    let v = json(&b);
+    for k in ["batch1_median_ms", "batch32_fps", "threads"] {
+        assert!(v[k].as_f64().is_some_and(|x| x > 0.0), "{k}: {v}");
+    }
 }

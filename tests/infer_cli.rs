@@ -1,4 +1,4 @@
-//! `export` / `val` / `predict` / `bench --model` end to end: a tiny model trained on a tiny
+//! `export` / `val` / `predict` / `bench onnx` end to end: a tiny model trained on a tiny
 //! simulated dataset, exported to ONNX, evaluated under burn and under tract (same report),
 //! predicted frame by frame, and refused when the file is not a contract model.
 use std::path::{Path, PathBuf};

@@ -12,16 +12,16 @@ use curb_report::{Evaluation, KOfN};
 use crate::bad_input;
 
 /// A model opened for evaluation, with the split settings its run recorded.
-pub struct OpenModel {
+pub(crate) struct OpenModel {
     /// The logits source (tract or burn).
-    pub source: Box<dyn LogitsSource>,
+    pub(crate) source: Box<dyn LogitsSource>,
     /// The run's pairing, split and dataset identity, when the model records them.
-    pub run_split: Option<RunSplit>,
+    pub(crate) run_split: Option<RunSplit>,
 }
 
 /// Open a model for evaluation: `.onnx` → tract; anything else → burn weights (needs the
 /// `train` feature).
-pub fn open_model(path: &Path, threads: usize) -> anyhow::Result<OpenModel> {
+pub(crate) fn open_model(path: &Path, threads: usize) -> anyhow::Result<OpenModel> {
     if path.extension().is_some_and(|e| e == "onnx") {
         let m = OnnxModel::load(
             path,
@@ -63,28 +63,28 @@ pub fn open_model(path: &Path, threads: usize) -> anyhow::Result<OpenModel> {
 
 /// Options of [`evaluate_dataset`].
 #[derive(Debug, Clone)]
-pub struct ValOptions {
+pub(crate) struct ValOptions {
     /// Which frames (`auto`: the run's val split on its own dataset, all frames elsewhere).
-    pub split: SplitChoice,
+    pub(crate) split: SplitChoice,
     /// Overrides the run's seed.
-    pub seed: Option<u64>,
+    pub(crate) seed: Option<u64>,
     /// Batching, policy, error frames.
-    pub eval: EvalOptions,
+    pub(crate) eval: EvalOptions,
 }
 
 /// An evaluation with the frames it ran on.
 #[derive(Debug, Clone)]
-pub struct Validated {
+pub(crate) struct Validated {
     /// What the evaluation produced.
-    pub eval: Evaluation,
+    pub(crate) eval: Evaluation,
     /// Which frames, and why.
-    pub selection: FrameSelection,
+    pub(crate) selection: FrameSelection,
 }
 
 impl Validated {
     /// The `--json` document: the report's keys, `"selection"`, and `"policy"` when a policy
     /// was evaluated.
-    pub fn to_json(&self) -> String {
+    pub(crate) fn to_json(&self) -> String {
         let mut v = serde_json::to_value(&self.eval.report).unwrap_or_default();
         if let Some(obj) = v.as_object_mut() {
             obj.insert(
@@ -99,7 +99,7 @@ impl Validated {
     }
 
     /// The terminal summary: which frames, report, then policy.
-    pub fn to_text(&self) -> String {
+    pub(crate) fn to_text(&self) -> String {
         let mut s = self.selection.to_text();
         s.push('\n');
         s.push_str(&self.eval.report.to_text());
@@ -111,7 +111,7 @@ impl Validated {
 }
 
 /// Choose the frames of the dataset at `dir` for `model` (see [`curb_report::eval::choose`]).
-pub fn choose(
+pub(crate) fn choose(
     ds: &Dataset,
     model: &OpenModel,
     split: SplitChoice,
@@ -128,7 +128,7 @@ pub fn choose(
 }
 
 /// Map a curb-report error to the CLI's error (bad input → exit 2).
-pub fn report_err(e: curb_report::Error) -> anyhow::Error {
+pub(crate) fn report_err(e: curb_report::Error) -> anyhow::Error {
     if e.is_bad_input() {
         bad_input(e)
     } else {
@@ -138,7 +138,7 @@ pub fn report_err(e: curb_report::Error) -> anyhow::Error {
 
 /// Evaluate `model` on the dataset at `dataset_dir`: the frames [`choose`] picks, then
 /// curb-report's evaluation path.
-pub fn evaluate_dataset(
+pub(crate) fn evaluate_dataset(
     model: &mut OpenModel,
     dataset_dir: &Path,
     opts: &ValOptions,
@@ -162,17 +162,17 @@ pub fn evaluate_dataset(
 }
 
 /// Parse a `--policy K-of-N` value.
-pub fn parse_policy(p: Option<&str>) -> anyhow::Result<Option<KOfN>> {
+pub(crate) fn parse_policy(p: Option<&str>) -> anyhow::Result<Option<KOfN>> {
     p.map(|p| p.parse::<KOfN>().map_err(bad_input)).transpose()
 }
 
 /// Write the `--json` file.
-pub fn write_json(v: &Validated, path: &Path) -> anyhow::Result<()> {
+pub(crate) fn write_json(v: &Validated, path: &Path) -> anyhow::Result<()> {
     write_report(path, &v.to_json())
 }
 
 /// Write the `--predictions` CSV: one row per evaluated frame (see `curb_report::predictions`).
-pub fn write_predictions(eval: &Evaluation, path: &Path) -> anyhow::Result<()> {
+pub(crate) fn write_predictions(eval: &Evaluation, path: &Path) -> anyhow::Result<()> {
     write_report(path, &curb_report::predictions_csv(&eval.predictions)?)
 }
 
@@ -187,7 +187,7 @@ fn write_report(path: &Path, text: &str) -> anyhow::Result<()> {
 
 /// Write `confusion_matrix.png` and `val_errors.png` into `dir`; returns the files written.
 /// A build without plots (the device build) writes nothing.
-pub fn write_plots(eval: &Evaluation, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+pub(crate) fn write_plots(eval: &Evaluation, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     #[cfg(feature = "train")]
     {
         use curb_report::plots;

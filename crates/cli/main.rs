@@ -1,8 +1,19 @@
-//! The `curbfuse` binary: a thin shell over `curbfuse_cli`.
+//! The `curbfuse` binary: glue that brings the crates together, one module per command
+//! (`commands/`, command groups as folders), helpers several commands share in `shared`.
+//!
+//! Every command returns `anyhow::Result`; [`exit_code`] maps errors to the documented exit
+//! codes (0 ok, 2 bad input, 1 internal error); a closed stdout ends a command quietly with 0.
+#![warn(unreachable_pub)]
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use curbfuse_cli::commands;
+
+#[macro_use]
+mod output;
+mod commands;
+mod eval;
+mod progress;
+mod shared;
 
 /// Training allocates and frees tensors of tens of MiB every step; glibc's malloc returns them
 /// to the kernel each time (mmap/munmap and page faults took a quarter of a step's time), while
@@ -58,6 +69,7 @@ enum Command {
     /// iGPR curb features of every Leddar frame.
     Features(commands::features::Args),
     /// Train camera-only, Leddar-only, fusion (and the iGPR baseline) on one split.
+    #[cfg(feature = "train")]
     Compare(commands::compare::Args),
     /// 3D LiDAR curb detection (simulate, detect, eval).
     Lidar(commands::lidar::Args),
@@ -79,6 +91,7 @@ fn main() -> ExitCode {
         Command::Export(a) => commands::export::run(a),
         Command::Predict(a) => commands::predict::run(a),
         Command::Features(a) => commands::features::run(a),
+        #[cfg(feature = "train")]
         Command::Compare(a) => commands::compare::run(a),
         Command::Lidar(a) => commands::lidar::run(a),
         Command::Bench(a) => commands::bench::run(a),
@@ -86,10 +99,44 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         // `curbfuse … | head`: the reader has gone; stop quietly.
-        Err(e) if curbfuse_cli::is_broken_pipe(&e) => ExitCode::SUCCESS,
+        Err(e) if output::is_broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::from(curbfuse_cli::exit_code(&e))
+            ExitCode::from(exit_code(&e))
         }
     }
+}
+
+/// An error caused by the user's input (exit code 2). Wrap any error in it with
+/// `.map_err(bad_input)` or return it directly.
+#[derive(Debug)]
+pub(crate) struct BadInput(pub(crate) anyhow::Error);
+
+impl std::fmt::Display for BadInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:#}", self.0)
+    }
+}
+
+impl std::error::Error for BadInput {}
+
+/// Mark an error as bad input (exit code 2).
+pub(crate) fn bad_input(e: impl Into<anyhow::Error>) -> anyhow::Error {
+    anyhow::Error::new(BadInput(e.into()))
+}
+
+/// Exit code for an error: 2 when any cause is [`BadInput`], a curb-data error or a curb-report
+/// bad-input error, else 1.
+pub(crate) fn exit_code(e: &anyhow::Error) -> u8 {
+    for cause in e.chain() {
+        if cause.is::<BadInput>()
+            || cause.is::<curb_data::Error>()
+            || cause
+                .downcast_ref::<curb_report::Error>()
+                .is_some_and(curb_report::Error::is_bad_input)
+        {
+            return 2;
+        }
+    }
+    1
 }

@@ -29,7 +29,7 @@ pub(crate) fn write_fmt(args: std::fmt::Arguments<'_>) -> std::io::Result<()> {
 }
 
 /// Whether the error (or any cause in its chain) is a write into a closed pipe.
-pub fn is_broken_pipe(e: &anyhow::Error) -> bool {
+pub(crate) fn is_broken_pipe(e: &anyhow::Error) -> bool {
     e.chain().any(|c| {
         c.downcast_ref::<std::io::Error>()
             .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)

@@ -3,7 +3,7 @@ use std::io::IsTerminal;
 use std::time::Instant;
 
 /// A progress reporter for `total` steps of `what`.
-pub struct Progress {
+pub(crate) struct Progress {
     bar: Option<indicatif::ProgressBar>,
     what: String,
     total: u64,
@@ -13,7 +13,7 @@ pub struct Progress {
 
 impl Progress {
     /// Start reporting; draws a bar only when stderr is a terminal.
-    pub fn new(what: &str, total: u64) -> Self {
+    pub(crate) fn new(what: &str, total: u64) -> Self {
         let bar = std::io::stderr().is_terminal().then(|| {
             let b = indicatif::ProgressBar::new(total);
             let style = indicatif::ProgressStyle::with_template(
@@ -36,7 +36,7 @@ impl Progress {
 
     /// Set the position; `info` is shown beside the bar (e.g. the running loss). Off a TTY a plain
     /// line is printed at most every 10 s.
-    pub fn set(&mut self, pos: u64, info: &str) {
+    pub(crate) fn set(&mut self, pos: u64, info: &str) {
         if let Some(b) = &self.bar {
             b.set_position(pos);
             b.set_prefix(info.to_string());
@@ -47,7 +47,7 @@ impl Progress {
     }
 
     /// Finish the bar (a no-op off a TTY); returns the elapsed seconds.
-    pub fn finish(self) -> f64 {
+    pub(crate) fn finish(self) -> f64 {
         if let Some(b) = &self.bar {
             b.finish_and_clear();
         }

@@ -5,35 +5,34 @@ use std::path::PathBuf;
 
 /// Arguments of `curbfuse compare`.
 #[derive(Debug, Clone, clap::Args)]
-pub struct Args {
+pub(crate) struct Args {
     /// Walker-dataset v1 directory (default: the config's `data.dir`, else the simulated default).
     #[arg(long)]
-    pub data: Option<PathBuf>,
+    pub(crate) data: Option<PathBuf>,
     /// Training config (TOML) shared by the three models (`model.branches` is ignored).
     #[arg(long)]
-    pub config: Option<PathBuf>,
+    pub(crate) config: Option<PathBuf>,
     /// Epochs (overrides `train.epochs`).
     #[arg(long)]
-    pub epochs: Option<usize>,
+    pub(crate) epochs: Option<usize>,
     /// Seed (overrides `train.seed`).
     #[arg(long)]
-    pub seed: Option<u64>,
+    pub(crate) seed: Option<u64>,
     /// Parent directory of comparisons.
     #[arg(long, default_value = "runs/compare")]
-    pub project: PathBuf,
+    pub(crate) project: PathBuf,
     /// Comparison name (default `exp`, then `exp2`, …).
     #[arg(long)]
-    pub name: Option<String>,
+    pub(crate) name: Option<String>,
     /// Reuse an existing directory of that name.
     #[arg(long)]
-    pub exist_ok: bool,
+    pub(crate) exist_ok: bool,
 }
 
 /// Rows added to the table after the three trained models: the iGPR feature baseline
 /// (logistic regression on the Leddar curb features, fitted on the train samples' Leddar frames
 /// and evaluated on the same val samples as the networks). No row when the data has no Leddar.
-#[cfg(feature = "train")]
-pub fn extra_rows(
+pub(crate) fn extra_rows(
     data: &curb_model::data::Prepared,
     _cfg: &curb_model::TrainConfig,
 ) -> anyhow::Result<Vec<(String, curb_report::Report)>> {
@@ -41,7 +40,7 @@ pub fn extra_rows(
         eprintln!("compare: no Leddar stream, so no iGPR baseline row");
         return Ok(Vec::new());
     }
-    let feats = super::features::dataset_features(&data.ds, &curb_igpr::LeddarParams::default())?;
+    let feats = crate::shared::dataset_features(&data.ds, &curb_igpr::LeddarParams::default())?;
     let with_leddar = |idx: &[usize]| -> Vec<usize> {
         idx.iter()
             .copied()
@@ -55,7 +54,7 @@ pub fn extra_rows(
         .map(|&i| (feats[leddar_of(i)].clone(), data.samples[i].label))
         .collect();
     let query: Vec<_> = val.iter().map(|&i| feats[leddar_of(i)].clone()).collect();
-    let decided = super::features::baseline(&fit, &query)?;
+    let decided = crate::shared::baseline(&fit, &query)?;
     let preds: Vec<curb_report::Prediction> = val
         .iter()
         .zip(decided)
@@ -80,9 +79,8 @@ pub fn extra_rows(
 }
 
 /// Run the command.
-#[cfg(feature = "train")]
-pub fn run(args: Args) -> anyhow::Result<()> {
-    use super::train::{CliObserver, dataset_dir, model_err};
+pub(crate) fn run(args: Args) -> anyhow::Result<()> {
+    use crate::shared::training::{CliObserver, dataset_dir, model_err, prepare};
     use curb_model::Branches;
 
     let mut cfg = match &args.config {
@@ -108,7 +106,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let name = args.name.clone().unwrap_or_else(|| "exp".into());
     let out = curb_model::train::next_run_dir(&args.project, &name, args.exist_ok);
     std::fs::create_dir_all(&out)?;
-    let mut data = super::train::prepare(&data_dir, &cfg)?;
+    let mut data = prepare(&data_dir, &cfg)?;
     eprintln!(
         "compare: {} samples ({}), train {} / val {} → {}",
         data.samples.len(),
@@ -137,13 +135,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         table.push(n, r);
     }
     table.write(&out, "compare")?;
-    print!("{}", table.to_markdown());
-    println!("table in {}", out.join("compare.md").display());
+    out!("{}", table.to_markdown())?;
+    outln!("table in {}", out.join("compare.md").display())?;
     Ok(())
-}
-
-/// Run the command (this build has no training: it needs the `train` feature).
-#[cfg(not(feature = "train"))]
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`curbfuse compare` needs a build with the `train` feature")
 }

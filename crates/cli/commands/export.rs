@@ -5,17 +5,17 @@ use crate::bad_input;
 
 /// Arguments of `curbfuse export`.
 #[derive(Debug, clap::Args)]
-pub struct Args {
+pub(crate) struct Args {
     /// The weights: `runs/train/x/weights/best` (a checkpoint, `.ckpt` optional) or a run dir.
     #[arg(long)]
-    pub weights: PathBuf,
+    pub(crate) weights: PathBuf,
     /// Output file; default `best.onnx` (the weights' stem) in the run directory.
     #[arg(long)]
-    pub out: Option<PathBuf>,
+    pub(crate) out: Option<PathBuf>,
 }
 
 /// Run the command.
-pub fn run(args: Args) -> anyhow::Result<()> {
+pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     let trained = curb_model::Trained::load(&args.weights).map_err(|e| {
         if e.is_bad_input() {
             bad_input(e)
@@ -25,19 +25,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     })?;
     let out = args.out.unwrap_or_else(|| default_out(&trained.path));
     let ex = curb_model::export::export_trained(&trained, &out, env!("CARGO_PKG_VERSION"))?;
-    println!(
+    outln!(
         "exported {} ({} model, {} bytes) to {} (+ {})",
         trained.path.display(),
         ex.meta.branches,
         ex.bytes.len(),
         out.display(),
         curb_model::export::sidecar_path(&out).display()
-    );
+    )?;
     if let Some(e) = &ex.dynamic_export_error {
-        println!(
+        outln!(
             "note: burn-onnx export_dynamic failed ({e}); exported at batch 1 and made the batch \
              axis symbolic"
-        );
+        )?;
     }
     Ok(())
 }

@@ -4,87 +4,35 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use curb_data::{Dataset, Label, LeddarRecord};
+use curb_data::{Dataset, LeddarRecord};
 use curb_igpr::leddar::FeatureStatus;
 use curb_igpr::{FeatureExtractor, LeddarFeatures, LeddarParams};
 
 use crate::bad_input;
+use crate::shared::{dataset_features, leddar_records, read_params};
 
 /// Arguments of `curbfuse features`.
 #[derive(Debug, Clone, clap::Args)]
-pub struct Args {
+pub(crate) struct Args {
     /// Walker-dataset v1 directory.
     #[arg(long)]
-    pub data: PathBuf,
+    pub(crate) data: PathBuf,
     /// Output CSV, one row per Leddar frame (required unless only `--plot` is given).
     #[arg(long)]
-    pub out: Option<PathBuf>,
+    pub(crate) out: Option<PathBuf>,
     /// Draw the Leddar frame with this 0-based index (order of leddar.csv / the LJR frames).
     #[arg(long, value_name = "FRAME_INDEX")]
-    pub plot: Option<usize>,
+    pub(crate) plot: Option<usize>,
     /// Where the plot goes (default `features_frame<INDEX>.png`).
     #[arg(long, value_name = "FILE.png")]
-    pub plot_out: Option<PathBuf>,
+    pub(crate) plot_out: Option<PathBuf>,
     /// TOML file with iGPR/feature parameters (the `LeddarParams` table; unknown keys are errors).
     #[arg(long)]
-    pub params: Option<PathBuf>,
-}
-
-/// Read `LeddarParams` from a TOML file (missing keys take their defaults).
-pub fn read_params(path: &Path) -> anyhow::Result<LeddarParams> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("{}: cannot read", path.display()))
-        .map_err(bad_input)?;
-    let params: LeddarParams = toml::from_str(&text)
-        .with_context(|| format!("{}: bad iGPR parameters", path.display()))
-        .map_err(bad_input)?;
-    // Range checks now, so the error names this file rather than the dataset.
-    FeatureExtractor::new(&curb_data::LeddarGeometry::default(), params.clone())
-        .with_context(|| format!("{}: bad iGPR parameters", path.display()))
-        .map_err(bad_input)?;
-    Ok(params)
-}
-
-/// Features of every Leddar frame of `ds`, in record order. Fails (bad input) on an invalid
-/// distance or geometry, naming the frame's line.
-pub fn dataset_features(
-    ds: &Dataset,
-    params: &LeddarParams,
-) -> anyhow::Result<Vec<LeddarFeatures>> {
-    let recs = leddar_records(ds)?;
-    let ex = FeatureExtractor::new(&ds.geometry(), params.clone())
-        .context("dataset.toml [leddar]")
-        .map_err(bad_input)?;
-    recs.iter()
-        .map(|r| {
-            ex.features(&r.distances)
-                .with_context(|| format!("Leddar frame at line {}", r.line))
-                .map_err(bad_input)
-        })
-        .collect()
-}
-
-fn leddar_records(ds: &Dataset) -> anyhow::Result<&[LeddarRecord]> {
-    match &ds.leddar {
-        Some(r) => Ok(r),
-        None => Err(bad_input(anyhow::anyhow!(
-            "{}: the dataset has no Leddar stream (leddar.csv or LJR)",
-            ds.root.display()
-        ))),
-    }
-}
-
-/// Baseline predictions for `curbfuse compare`: fit the iGPR logistic baseline on the
-/// features of `train` (features + labels) and predict `val`.
-pub fn baseline(
-    train: &[(LeddarFeatures, Label)],
-    val: &[LeddarFeatures],
-) -> anyhow::Result<Vec<(Label, f64)>> {
-    Ok(curb_igpr::baseline_predict(train, val)?)
+    pub(crate) params: Option<PathBuf>,
 }
 
 /// Run the command.
-pub fn run(args: Args) -> anyhow::Result<()> {
+pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     if args.out.is_none() && args.plot.is_none() {
         return Err(bad_input(anyhow::anyhow!(
             "give --out FILE.csv and/or --plot FRAME_INDEX"
@@ -110,7 +58,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .iter()
             .filter(|f| f.step_detected == Some(true))
             .count();
-        println!(
+        outln!(
             "features: {} frames -> {} ({} with a step; undefined: {} too few returns, {} fit \
              failed, {} implausible ground; {:.1} us/frame)",
             feats.len(),
@@ -120,7 +68,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             count(FeatureStatus::FitFailed),
             count(FeatureStatus::Implausible),
             1e6 * secs / feats.len().max(1) as f64
-        );
+        )?;
     }
     if let Some(idx) = args.plot {
         let Some(rec) = recs.get(idx) else {
@@ -143,7 +91,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             rec.label
         );
         curb_igpr::plot::plot_frame(&path, &a, &title)?;
-        println!("plot: {}", path.display());
+        outln!("plot: {}", path.display())?;
     }
     Ok(())
 }

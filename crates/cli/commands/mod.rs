@@ -1,20 +1,14 @@
-//! One module per `curbfuse` command.
-pub mod bench;
-pub mod bench_data;
-pub mod bench_igpr;
-pub mod bench_lidar;
-pub mod bench_onnx;
-pub mod bench_sim;
+//! One module per `curbfuse` command; command groups (`bench`, `lidar`) are folders.
+pub(crate) mod bench;
+pub(crate) mod check;
 #[cfg(feature = "train")]
-pub mod bench_train;
-pub mod check;
-pub mod compare;
+pub(crate) mod compare;
 #[cfg(feature = "train")]
-pub mod export;
-pub mod features;
-pub mod lidar;
-pub mod predict;
-pub mod simulate;
+pub(crate) mod export;
+pub(crate) mod features;
+pub(crate) mod lidar;
+pub(crate) mod predict;
+pub(crate) mod simulate;
 #[cfg(feature = "train")]
-pub mod train;
-pub mod val;
+pub(crate) mod train;
+pub(crate) mod val;

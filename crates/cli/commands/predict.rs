@@ -12,30 +12,31 @@ use crate::bad_input;
 
 /// Arguments of `curbfuse predict`.
 #[derive(Debug, clap::Args)]
-pub struct Args {
+pub(crate) struct Args {
     /// The exported model (`.onnx`).
     #[arg(long)]
-    pub model: PathBuf,
+    pub(crate) model: PathBuf,
     /// One camera image (PNG/JPEG).
     #[arg(long, conflicts_with = "data")]
-    pub image: Option<PathBuf>,
+    pub(crate) image: Option<PathBuf>,
     /// One Leddar frame: 16 distances in metres, comma-separated, channel 1 first; an empty
     /// field or `-` is no echo.
     #[arg(long, conflicts_with = "data", allow_hyphen_values = true)]
-    pub leddar: Option<String>,
+    pub(crate) leddar: Option<String>,
     /// Predict every frame of this dataset directory.
     #[arg(long)]
-    pub data: Option<PathBuf>,
-    /// Print JSON (`{"frames": [...]}`) instead of text.
-    #[arg(long)]
-    pub json: bool,
+    pub(crate) data: Option<PathBuf>,
+    /// Write JSON (`{"frames": [...]}`) instead of text: to PATH, or to stdout when no PATH (or
+    /// `-`) is given. Frames are written as they are predicted.
+    #[arg(long, value_name = "PATH", num_args = 0..=1, default_missing_value = "-")]
+    pub(crate) json: Option<PathBuf>,
     /// tract worker threads.
     #[arg(long, default_value_t = 1)]
-    pub threads: usize,
+    pub(crate) threads: usize,
     /// Also write the preprocessed inputs and tract's logits of every frame to this JSON file
     /// (`{"batch", "image", "leddar", "logits"}`, flat row-major), for ci/onnx_check.py.
     #[arg(long)]
-    pub dump: Option<PathBuf>,
+    pub(crate) dump: Option<PathBuf>,
 }
 
 /// One predicted frame (the JSON format).
@@ -51,7 +52,7 @@ struct Frame {
 }
 
 /// Parse `d1,…,d16` (metres; empty or `-` = no echo).
-pub fn parse_leddar(s: &str) -> anyhow::Result<LeddarDistances> {
+pub(crate) fn parse_leddar(s: &str) -> anyhow::Result<LeddarDistances> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
     if parts.len() != N_CHANNELS {
         anyhow::bail!(
@@ -132,17 +133,31 @@ fn frame(
 /// frame by frame (the same bytes `serde_json::to_string_pretty` gives for the whole document).
 struct Printer {
     json: bool,
+    /// `--json FILE`: the document, written atomically at the end.
+    file: Option<(PathBuf, String)>,
     count: usize,
     latencies_ms: Vec<f64>,
 }
 
 impl Printer {
-    fn new(json: bool) -> Self {
+    fn new(json: Option<&Path>) -> Self {
         Printer {
-            json,
+            json: json.is_some(),
+            file: json
+                .filter(|p| p.as_os_str() != "-")
+                .map(|p| (p.to_path_buf(), String::new())),
             count: 0,
             latencies_ms: Vec::new(),
         }
+    }
+
+    /// JSON text to stdout, or to the `--json FILE` document.
+    fn emit(&mut self, text: &str) -> anyhow::Result<()> {
+        match &mut self.file {
+            Some((_, doc)) => doc.push_str(text),
+            None => out!("{text}")?,
+        }
+        Ok(())
     }
 
     fn frame(&mut self, f: &Frame) -> anyhow::Result<()> {
@@ -154,7 +169,7 @@ impl Printer {
             } else {
                 ",\n"
             };
-            out!("{sep}{}", indent(&body, "    "))?;
+            self.emit(&format!("{sep}{}", indent(&body, "    ")))?;
         } else {
             let id = match (&f.image, &f.session, f.timestamp_ms) {
                 (Some(i), _, _) => i.clone(),
@@ -178,9 +193,13 @@ impl Printer {
     fn finish(mut self, threads: usize) -> anyhow::Result<()> {
         if self.json {
             if self.count == 0 {
-                outln!("{{\n  \"frames\": []\n}}")?;
+                self.emit("{\n  \"frames\": []\n}\n")?;
             } else {
-                outln!("\n  ]\n}}")?;
+                self.emit("\n  ]\n}\n")?;
+            }
+            if let Some((path, doc)) = &self.file {
+                curb_data::write::write_atomic(path, doc.as_bytes())?;
+                outln!("{} frames written to {}", self.count, path.display())?;
             }
             return Ok(());
         }
@@ -310,7 +329,7 @@ fn dataset(
 }
 
 /// Run the command.
-pub fn run(args: Args) -> anyhow::Result<()> {
+pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     let mut model = OnnxModel::load(
         &args.model,
         InferOptions {
@@ -321,7 +340,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     )
     .map_err(bad_input)?;
     let mut dump = args.dump.as_ref().map(|_| Dump::default());
-    let mut printer = Printer::new(args.json);
+    let mut printer = Printer::new(args.json.as_deref());
     match &args.data {
         Some(dir) => dataset(&mut model, dir, dump.as_mut(), &mut printer)?,
         None => {

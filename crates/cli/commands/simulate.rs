@@ -2,78 +2,38 @@
 //! scenes, or two unpaired streams).
 use std::path::PathBuf;
 
-use anyhow::Context;
-use curb_sim::SimConfig;
-
 use crate::bad_input;
 use crate::progress::Progress;
+use crate::shared::{load_config, sim_error, with_threads};
 
 /// Arguments of `curbfuse simulate`.
 #[derive(Debug, clap::Args)]
-pub struct Args {
+pub(crate) struct Args {
     /// Output dataset directory (created; must be empty unless --exist-ok).
     #[arg(long)]
-    pub out: PathBuf,
+    pub(crate) out: PathBuf,
     /// Frames per stream.
     #[arg(long)]
-    pub frames: u64,
+    pub(crate) frames: u64,
     /// Seed of the walks; same seed and config give byte-identical output.
     #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    pub(crate) seed: u64,
     /// Simulator configuration (TOML, see configs/sim.toml); defaults when omitted.
     #[arg(long)]
-    pub config: Option<PathBuf>,
+    pub(crate) config: Option<PathBuf>,
     /// Write camera and Leddar as separate walks (own sessions and timestamps).
     #[arg(long)]
-    pub unpaired: bool,
+    pub(crate) unpaired: bool,
     /// Write into a non-empty directory (files of the same names are replaced).
     #[arg(long)]
-    pub exist_ok: bool,
+    pub(crate) exist_ok: bool,
     /// Worker threads (default: rayon's, i.e. all cores); the output does not depend on it.
     #[arg(long)]
-    pub threads: Option<usize>,
-}
-
-/// Load the configuration of `--config`, or the default; errors are bad input (exit 2).
-pub fn load_config(path: Option<&std::path::Path>) -> anyhow::Result<SimConfig> {
-    match path {
-        Some(p) => SimConfig::load(p).map_err(sim_error),
-        None => Ok(SimConfig::default()),
-    }
-}
-
-/// Map a curb-sim error to the CLI's exit codes: configuration and output-directory problems
-/// are bad input (2); I/O and encoding failures are internal (1).
-pub fn sim_error(e: curb_sim::Error) -> anyhow::Error {
-    match e {
-        curb_sim::Error::Config { .. }
-        | curb_sim::Error::ConfigParse { .. }
-        | curb_sim::Error::OutDirNotEmpty { .. }
-        | curb_sim::Error::OutNotDir { .. } => bad_input(e),
-        other => anyhow::Error::new(other),
-    }
-}
-
-/// Run `f` on a rayon pool of `threads` workers (or the global pool).
-pub fn with_threads<T: Send>(
-    threads: Option<usize>,
-    f: impl FnOnce() -> T + Send,
-) -> anyhow::Result<T> {
-    match threads {
-        Some(0) => Err(bad_input(anyhow::anyhow!("--threads must be at least 1"))),
-        Some(n) => {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(n)
-                .build()
-                .context("cannot start the worker threads")?;
-            Ok(pool.install(f))
-        }
-        None => Ok(f()),
-    }
+    pub(crate) threads: Option<usize>,
 }
 
 /// Run the command.
-pub fn run(args: Args) -> anyhow::Result<()> {
+pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     let mut cfg = load_config(args.config.as_deref())?;
     if args.unpaired {
         cfg.unpaired = true;
@@ -91,7 +51,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     })?
     .map_err(sim_error)?;
     let secs = bar.finish();
-    println!(
+    outln!(
         "simulate: wrote {} frames per stream ({} positive, {} negative, {} sessions, {}) to {} in {:.1} s ({:.0} frames/s)",
         summary.frames,
         summary.positives,
@@ -105,6 +65,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.out.display(),
         secs,
         summary.frames as f64 / secs.max(1e-9)
-    );
+    )?;
     Ok(())
 }

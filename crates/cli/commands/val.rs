@@ -9,48 +9,48 @@ use crate::eval::{self, ValOptions};
 
 /// Arguments of `curbfuse val`.
 #[derive(Debug, clap::Args)]
-pub struct Args {
+pub(crate) struct Args {
     /// The model: an exported `.onnx` (tract), or burn weights (`runs/train/x/weights/best`).
     #[arg(long)]
-    pub model: PathBuf,
+    pub(crate) model: PathBuf,
     /// The dataset directory (walker-dataset v1).
     #[arg(long)]
-    pub data: PathBuf,
+    pub(crate) data: PathBuf,
     /// Write the report as JSON to this file.
     #[arg(long)]
-    pub json: Option<PathBuf>,
+    pub(crate) json: Option<PathBuf>,
     /// Write one CSV row per evaluated frame to this file: id, session, timestamp_ms, truth,
     /// predicted, p_positive, both logits, then the frame's tags.
     #[arg(long)]
-    pub predictions: Option<PathBuf>,
+    pub(crate) predictions: Option<PathBuf>,
     /// Warning policy on sequences, e.g. `3-of-5`: warn when k of the last n frames of a
     /// session are positive; reports misses, false alarms per hour and the warning delay.
     #[arg(long, value_name = "K-of-N")]
-    pub policy: Option<String>,
+    pub(crate) policy: Option<String>,
     /// Which frames to evaluate: `auto` (the run's own val split on the dataset it was trained
     /// on, every frame of any other dataset), `val`, `train` or `all`. The split uses the run's
     /// own pairing, val fraction and seed, recorded in the checkpoint and the ONNX metadata.
     #[arg(long, default_value = "auto")]
-    pub split: SplitChoice,
+    pub(crate) split: SplitChoice,
     /// Seed of the pairing draw and stratified split (default: the run's own).
     #[arg(long)]
-    pub seed: Option<u64>,
+    pub(crate) seed: Option<u64>,
     /// Frames per forward pass.
     #[arg(long, default_value_t = 32, alias = "batch")]
-    pub batch_size: usize,
+    pub(crate) batch_size: usize,
     /// tract worker threads (ONNX models).
     #[arg(long, default_value_t = 1)]
-    pub threads: usize,
+    pub(crate) threads: usize,
     /// Write confusion_matrix.png and val_errors.png into this directory.
     #[arg(long)]
-    pub out: Option<PathBuf>,
+    pub(crate) out: Option<PathBuf>,
     /// Frame period for walking time when timestamps are missing, milliseconds.
     #[arg(long, default_value_t = 100.0)]
-    pub frame_period_ms: f64,
+    pub(crate) frame_period_ms: f64,
 }
 
 /// Run the command.
-pub fn run(args: Args) -> anyhow::Result<()> {
+pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     let policy = eval::parse_policy(args.policy.as_deref())?;
     if args.batch_size == 0 {
         return Err(bad_input(anyhow::anyhow!(

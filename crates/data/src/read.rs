@@ -966,6 +966,41 @@ pub fn parse_leddar_csv<R: Read>(
     Ok((out, beyond))
 }
 
+/// 64-bit FNV-1a over a canonical byte stream (stable across platforms and Rust versions).
+struct Fnv1a(u64);
+
+impl Default for Fnv1a {
+    fn default() -> Self {
+        Fnv1a(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl Fnv1a {
+    fn bytes(&mut self, b: &[u8]) {
+        for &x in b.iter().chain(&[0xff]) {
+            self.0 ^= u64::from(x);
+            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+
+    fn common(
+        &mut self,
+        label: Label,
+        session: Option<&str>,
+        ts: Option<i64>,
+        split: Option<Split>,
+    ) {
+        self.bytes(label.as_str().as_bytes());
+        self.bytes(session.unwrap_or("\u{0}").as_bytes());
+        self.bytes(&ts.map_or([0xfe; 8], i64::to_le_bytes));
+        self.bytes(match split {
+            Some(Split::Train) => b"train",
+            Some(Split::Val) => b"val",
+            None => b"-",
+        });
+    }
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
 mod tests {
@@ -1185,40 +1220,5 @@ mod tests {
         assert_eq!(ds.leddar.map(|l| l.len()), Some(2));
         assert!(ds.camera.is_none());
         Ok(())
-    }
-}
-
-/// 64-bit FNV-1a over a canonical byte stream (stable across platforms and Rust versions).
-struct Fnv1a(u64);
-
-impl Default for Fnv1a {
-    fn default() -> Self {
-        Fnv1a(0xcbf2_9ce4_8422_2325)
-    }
-}
-
-impl Fnv1a {
-    fn bytes(&mut self, b: &[u8]) {
-        for &x in b.iter().chain(&[0xff]) {
-            self.0 ^= u64::from(x);
-            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
-        }
-    }
-
-    fn common(
-        &mut self,
-        label: Label,
-        session: Option<&str>,
-        ts: Option<i64>,
-        split: Option<Split>,
-    ) {
-        self.bytes(label.as_str().as_bytes());
-        self.bytes(session.unwrap_or("\u{0}").as_bytes());
-        self.bytes(&ts.map_or([0xfe; 8], i64::to_le_bytes));
-        self.bytes(match split {
-            Some(Split::Train) => b"train",
-            Some(Split::Val) => b"val",
-            None => b"-",
-        });
     }
 }

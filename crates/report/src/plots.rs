@@ -2,23 +2,11 @@
 //! counts and row-normalized) and a grid of the worst misclassified frames with their Leddar
 //! profile (`val_errors.png`). Drawn with plotters into an RGB buffer, encoded by `image`.
 use std::path::Path;
-use std::sync::Once;
 
 use plotters::prelude::*;
-use plotters::style::FontStyle;
 
 use crate::error::{Error, Result};
 use crate::metrics::Report;
-
-const FONT: &[u8] = include_bytes!("../../../assets/DejaVuSans.ttf");
-static FONT_ONCE: Once = Once::new();
-
-fn ensure_font() {
-    FONT_ONCE.call_once(|| {
-        // A failure leaves text undrawn but the plot itself intact.
-        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
-    });
-}
 
 fn plot_err(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::Plot {
@@ -43,7 +31,7 @@ pub struct Curve {
 
 /// Draw panels of curves side by side (e.g. loss and accuracy per epoch) into a PNG.
 pub fn plot_curves(path: &Path, panels: &[(&str, Vec<Curve>)]) -> Result<()> {
-    ensure_font();
+    curb_font::ensure_sans_serif();
     let (pw, h) = (480u32, 360u32);
     let w = pw * panels.len().max(1) as u32;
     let mut buf = vec![255u8; (w * h * 3) as usize];
@@ -106,7 +94,7 @@ pub fn plot_curves(path: &Path, panels: &[(&str, Vec<Curve>)]) -> Result<()> {
 
 /// Draw the confusion matrix twice: counts and row-normalized.
 pub fn plot_confusion(path: &Path, report: &Report) -> Result<()> {
-    ensure_font();
+    curb_font::ensure_sans_serif();
     let (w, h) = (800u32, 400u32);
     let mut buf = vec![255u8; (w * h * 3) as usize];
     let names = ["negative", "positive"];
@@ -192,7 +180,7 @@ pub use crate::eval::ErrorFrame;
 /// Draw up to 16 misclassified frames in a 4-wide grid: the image with its Leddar profile
 /// (distance per channel) underneath. An empty list draws a "no errors" card.
 pub fn plot_errors(path: &Path, frames: &[ErrorFrame]) -> Result<()> {
-    ensure_font();
+    curb_font::ensure_sans_serif();
     let cols = 4u32;
     let (cw, ch) = (240u32, 360u32);
     let n = frames.len().clamp(1, 16) as u32;

@@ -6,9 +6,9 @@ use std::path::Path;
 /// Run the loader benchmark in the scratch directory `work` with `frames` camera rows on
 /// `threads` rayon threads (`curbfuse bench data` defaults: 40 000 frames, 2 threads); prints
 /// the report.
-pub fn run_loader_bench(work: &Path, frames: usize, threads: usize) -> anyhow::Result<()> {
+pub(crate) fn run_loader_bench(work: &Path, frames: usize, threads: usize) -> anyhow::Result<()> {
     for line in curb_data::bench::synthetic_loader_bench(work, frames, threads)? {
-        println!("{line}");
+        outln!("{line}")?;
     }
     Ok(())
 }

@@ -5,38 +5,38 @@ use std::time::Instant;
 
 use curb_sim::SimConfig;
 
-use super::simulate::{load_config, sim_error, with_threads};
+use crate::shared::{load_config, sim_error, with_threads};
 
 /// Arguments of `curbfuse bench sim`.
 #[derive(Debug, clap::Args)]
-pub struct Args {
+pub(crate) struct Args {
     /// Frames to simulate and write.
     #[arg(long, default_value_t = 4000)]
-    pub frames: u64,
+    pub(crate) frames: u64,
     /// Seed.
     #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    pub(crate) seed: u64,
     /// Simulator configuration (TOML); defaults when omitted.
     #[arg(long)]
-    pub config: Option<PathBuf>,
+    pub(crate) config: Option<PathBuf>,
     /// Worker threads (default: all cores).
     #[arg(long)]
-    pub threads: Option<usize>,
+    pub(crate) threads: Option<usize>,
 }
 
 /// One simulator benchmark measurement.
 #[derive(Debug, Clone, PartialEq)]
-pub struct BenchSimResult {
+pub(crate) struct BenchSimResult {
     /// Frames written.
-    pub frames: u64,
+    pub(crate) frames: u64,
     /// Worker threads used.
-    pub threads: usize,
+    pub(crate) threads: usize,
     /// Wall-clock seconds for simulating and writing everything.
-    pub seconds: f64,
+    pub(crate) seconds: f64,
     /// Frames per second.
-    pub frames_per_s: f64,
+    pub(crate) frames_per_s: f64,
     /// Bytes written (images + CSVs + metadata).
-    pub bytes: u64,
+    pub(crate) bytes: u64,
 }
 
 fn dir_bytes(p: &std::path::Path) -> u64 {
@@ -54,7 +54,7 @@ fn dir_bytes(p: &std::path::Path) -> u64 {
 }
 
 /// Simulate `frames` frames with `cfg` into a fresh temporary directory and time it.
-pub fn bench_sim(
+pub(crate) fn bench_sim(
     cfg: &SimConfig,
     frames: u64,
     seed: u64,
@@ -87,10 +87,10 @@ pub fn bench_sim(
 }
 
 /// Run the benchmark and print one line.
-pub fn run(args: Args) -> anyhow::Result<()> {
+pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     let cfg = load_config(args.config.as_deref())?;
     let r = bench_sim(&cfg, args.frames, args.seed, args.threads)?;
-    println!(
+    outln!(
         "bench sim: {} frames ({}x{}{}) in {:.2} s on {} threads = {:.0} frames/s, {:.1} MB written",
         r.frames,
         cfg.camera.width,
@@ -100,6 +100,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         r.threads,
         r.frames_per_s,
         r.bytes as f64 / 1e6
-    );
+    )?;
     Ok(())
 }

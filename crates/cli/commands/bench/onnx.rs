@@ -1,7 +1,7 @@
-//! `curbfuse bench --model FILE.onnx`: tract latency at batch 1 (median, p99) and throughput at
+//! `curbfuse bench onnx --model FILE.onnx`: tract latency at batch 1 (median, p99) and throughput at
 //! batch 32, on deterministic pseudo-random inputs. bench/ort_bench.py measures onnxruntime on
 //! the same file for the side-by-side ratio.
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use curb_data::N_CHANNELS;
@@ -11,19 +11,38 @@ use serde::Serialize;
 
 use crate::bad_input;
 
+/// Arguments of `curbfuse bench onnx`.
+#[derive(Debug, clap::Args)]
+pub(crate) struct Args {
+    /// Exported `.onnx` model: tract batch-1 latency (median, p99) and batch-32 throughput.
+    #[arg(long)]
+    model: PathBuf,
+    /// tract threads (1 = the device default).
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
+    /// Write the figures as JSON (`{"batch1_median_ms", "batch1_p99_ms", "batch32_fps",
+    /// "threads", "batch1_symbolic_median_ms"}`).
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Also time every node of tract's batch-1 plan and print where the time goes (per node and
+    /// per operator kind).
+    #[arg(long)]
+    profile: bool,
+}
+
 /// The `--json` document.
 #[derive(Debug, Clone, Serialize)]
-pub struct BenchResult {
+pub(crate) struct BenchResult {
     /// Median batch-1 latency, milliseconds (plan specialized to batch 1).
-    pub batch1_median_ms: f64,
+    pub(crate) batch1_median_ms: f64,
     /// 99th-percentile batch-1 latency, milliseconds (plan specialized to batch 1).
-    pub batch1_p99_ms: f64,
+    pub(crate) batch1_p99_ms: f64,
     /// Frames per second at batch 32 (plan specialized to batch 32).
-    pub batch32_fps: f64,
+    pub(crate) batch32_fps: f64,
     /// tract worker threads.
-    pub threads: usize,
+    pub(crate) threads: usize,
     /// Median batch-1 latency of the plan optimized with the batch axis left symbolic, ms.
-    pub batch1_symbolic_median_ms: f64,
+    pub(crate) batch1_symbolic_median_ms: f64,
 }
 
 /// Deterministic inputs in [-1, 1] (xorshift), `n` frames.
@@ -53,7 +72,7 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 }
 
 /// Batch-1 latencies of `model`, sorted, ms (≥ 300 runs or 3 s after 20 warm-up runs).
-pub fn latencies(model: &mut OnnxModel) -> anyhow::Result<Vec<f64>> {
+pub(crate) fn latencies(model: &mut OnnxModel) -> anyhow::Result<Vec<f64>> {
     let one = batch(model, 1, 7)?;
     for _ in 0..20 {
         model.run(&one)?;
@@ -73,7 +92,7 @@ pub fn latencies(model: &mut OnnxModel) -> anyhow::Result<Vec<f64>> {
 }
 
 /// Frames/s of `model` at batch 32 (≥ 5 runs or 3 s after one warm-up run).
-pub fn throughput32(model: &mut OnnxModel) -> anyhow::Result<f64> {
+pub(crate) fn throughput32(model: &mut OnnxModel) -> anyhow::Result<f64> {
     let b32 = batch(model, 32, 11)?;
     model.run(&b32)?;
     let (mut runs, start) = (0usize, Instant::now());
@@ -90,7 +109,7 @@ pub fn throughput32(model: &mut OnnxModel) -> anyhow::Result<f64> {
 /// Measure the model at `path`: batch-1 latency with a plan specialized to batch 1 (what
 /// `predict` runs on a device), batch-32 throughput with a plan specialized to 32, and batch-1
 /// latency of the symbolic-batch plan for comparison.
-pub fn measure(path: &Path, threads: usize) -> anyhow::Result<(BenchResult, OnnxModel)> {
+pub(crate) fn measure(path: &Path, threads: usize) -> anyhow::Result<(BenchResult, OnnxModel)> {
     let load = |batch| {
         OnnxModel::load(
             path,
@@ -118,9 +137,18 @@ pub fn measure(path: &Path, threads: usize) -> anyhow::Result<(BenchResult, Onnx
 }
 
 /// Run the benchmark on `model` with `threads` tract threads; print it and write `json`.
-pub fn run(model: &Path, threads: usize, json: Option<&Path>, profile: bool) -> anyhow::Result<()> {
+pub(crate) fn run(args: Args) -> anyhow::Result<()> {
+    report(
+        &args.model,
+        args.threads,
+        args.json.as_deref(),
+        args.profile,
+    )
+}
+
+fn report(model: &Path, threads: usize, json: Option<&Path>, profile: bool) -> anyhow::Result<()> {
     let (r, mut m) = measure(model, threads)?;
-    println!(
+    outln!(
         "tract {} ({} model, {} thread(s)): batch 1 median {:.3} ms, p99 {:.3} ms ({:.0} frames/s); \
          batch 32 {:.1} frames/s; batch 1 on the symbolic-batch plan {:.3} ms",
         model.display(),
@@ -131,7 +159,7 @@ pub fn run(model: &Path, threads: usize, json: Option<&Path>, profile: bool) -> 
         1e3 / r.batch1_median_ms.max(1e-9),
         r.batch32_fps,
         r.batch1_symbolic_median_ms
-    );
+    )?;
     if profile {
         print_profile(&mut m)?;
     }
@@ -157,27 +185,27 @@ fn print_profile(m: &mut OnnxModel) -> anyhow::Result<()> {
     }
     let mut ops: Vec<_> = by_op.into_iter().collect();
     ops.sort_by(|a, b| b.1.0.total_cmp(&a.1.0));
-    println!(
+    outln!(
         "profile: batch-1 plan, {} nodes, {total:.3} ms per run inside nodes ({RUNS} runs)",
         nodes.len()
-    );
-    println!("  by operator:");
+    )?;
+    outln!("  by operator:")?;
     for (op, (ms, count)) in ops.iter().filter(|o| o.1.0 > 0.0).take(12) {
-        println!(
+        outln!(
             "    {op:<24} {count:>3} nodes {ms:>8.3} ms {:>5.1} %",
             100.0 * ms / total.max(1e-12)
-        );
+        )?;
     }
-    println!("  slowest nodes:");
+    outln!("  slowest nodes:")?;
     for n in nodes.iter().take(12) {
         let detail: String = n.detail.chars().take(220).collect();
-        println!(
+        outln!(
             "    {:>8.3} ms {:>5.1} %  {} ({})  {detail}",
             n.ms,
             100.0 * n.ms / total.max(1e-12),
             n.name,
             n.op
-        );
+        )?;
     }
     Ok(())
 }

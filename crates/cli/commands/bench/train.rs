@@ -7,38 +7,38 @@ use curb_model::{Branches, FusionNetConfig};
 
 /// Arguments of `curbfuse bench train`.
 #[derive(Debug, Clone, clap::Args)]
-pub struct Args {
+pub(crate) struct Args {
     /// Frames per step.
     #[arg(long, default_value_t = 32)]
-    pub batch_size: usize,
+    pub(crate) batch_size: usize,
     /// CPU threads (rayon's pool; 0 = all cores).
     #[arg(long, default_value_t = 2)]
-    pub threads: usize,
+    pub(crate) threads: usize,
     /// Measured steps.
     #[arg(long, default_value_t = 10)]
-    pub steps: usize,
+    pub(crate) steps: usize,
     /// Unmeasured warm-up steps.
     #[arg(long, default_value_t = 2)]
-    pub warmup: usize,
+    pub(crate) warmup: usize,
     /// `fusion`, `camera` or `leddar`.
     #[arg(long, default_value = "fusion")]
-    pub branches: Branches,
+    pub(crate) branches: Branches,
     /// BatchNorm after each conv.
     #[arg(long)]
-    pub batchnorm: bool,
+    pub(crate) batchnorm: bool,
     /// Also write the numbers as JSON.
     #[arg(long)]
-    pub json: Option<PathBuf>,
+    pub(crate) json: Option<PathBuf>,
 }
 
 /// Run the benchmark.
-pub fn run(args: Args) -> anyhow::Result<()> {
+pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     curb_model::train::set_threads(args.threads);
     let net = FusionNetConfig::new()
         .with_branches(args.branches)
         .with_batchnorm(args.batchnorm);
     let t = curb_model::bench::bench_train_step(&net, args.batch_size, args.warmup, args.steps)?;
-    println!(
+    outln!(
         "burn-flex train step, {} (batch {}, {} threads): {:.1} images/s ({:.1} ms/step: \
          forward+loss {:.1}, backward {:.1}, optimizer {:.1}); inference {:.1} images/s",
         net.summary(),
@@ -50,7 +50,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         t.backward_ms,
         t.optim_ms,
         t.infer_images_per_s
-    );
+    )?;
     if let Some(p) = &args.json {
         std::fs::write(p, serde_json::to_string_pretty(&t)?)?;
     }

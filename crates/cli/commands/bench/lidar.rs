@@ -8,32 +8,32 @@ use curb_lidar::sim::{self, SceneMix, SensorModel};
 
 /// Arguments of `curbfuse bench lidar`.
 #[derive(Debug, clap::Args)]
-pub struct Args {
+pub(crate) struct Args {
     /// Distinct synthetic frames (alternating urban / highway).
     #[arg(long, default_value_t = 4)]
-    pub frames: usize,
+    pub(crate) frames: usize,
     /// Timed repetitions per frame (after one warm-up).
     #[arg(long, default_value_t = 5)]
-    pub reps: usize,
+    pub(crate) reps: usize,
     /// Worker threads for detection (1 = the one-core goal).
     #[arg(long, default_value_t = 1)]
-    pub threads: usize,
+    pub(crate) threads: usize,
     /// Seed of the frames.
     #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    pub(crate) seed: u64,
 }
 
 /// One method's timing.
 #[derive(Debug, Clone, Copy, serde::Serialize)]
-pub struct Timing {
+pub(crate) struct Timing {
     /// Median milliseconds per frame.
-    pub ms_per_frame: f64,
+    pub(crate) ms_per_frame: f64,
     /// Points per second at that median.
-    pub points_per_s: f64,
+    pub(crate) points_per_s: f64,
 }
 
 /// Time detection; returns (mean points per frame, iGPR timing, RANSAC timing).
-pub fn measure(a: &Args) -> anyhow::Result<(f64, Timing, Timing)> {
+pub(crate) fn measure(a: &Args) -> anyhow::Result<(f64, Timing, Timing)> {
     let sensor = SensorModel::default();
     let frames: Vec<_> = (0..a.frames.max(1))
         .map(|i| sim::simulate_frame(a.seed, i, SceneMix::Mixed, &sensor))
@@ -66,24 +66,28 @@ pub fn measure(a: &Args) -> anyhow::Result<(f64, Timing, Timing)> {
 }
 
 /// Run the benchmark and print the result.
-pub fn run(a: Args) -> anyhow::Result<()> {
+pub(crate) fn run(a: Args) -> anyhow::Result<()> {
     let (npts, ig, rs) = measure(&a)?;
     let profile = if cfg!(debug_assertions) {
         "dev profile (opt-level 1 for curbfuse crates)"
     } else {
         "release"
     };
-    println!(
+    outln!(
         "lidar detect on synthetic HDL-64E frames: {} frames, {:.0} points/frame, {} thread(s), {profile}",
-        a.frames, npts, a.threads
-    );
-    println!(
+        a.frames,
+        npts,
+        a.threads
+    )?;
+    outln!(
         "igpr   {:7.1} ms/frame {:>12.0} points/s (goal ≤ 50 ms on one core)",
-        ig.ms_per_frame, ig.points_per_s
-    );
-    println!(
+        ig.ms_per_frame,
+        ig.points_per_s
+    )?;
+    outln!(
         "ransac {:7.1} ms/frame {:>12.0} points/s",
-        rs.ms_per_frame, rs.points_per_s
-    );
+        rs.ms_per_frame,
+        rs.points_per_s
+    )?;
     Ok(())
 }

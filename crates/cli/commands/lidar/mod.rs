@@ -17,7 +17,7 @@ use crate::progress::Progress;
 
 /// Arguments of `curbfuse lidar`.
 #[derive(Debug, clap::Args)]
-pub struct Args {
+pub(crate) struct Args {
     #[command(subcommand)]
     cmd: Cmd,
 }
@@ -121,7 +121,7 @@ struct EvalArgs {
 }
 
 /// Run the command.
-pub fn run(args: Args) -> anyhow::Result<()> {
+pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     match args.cmd {
         Cmd::Simulate(a) => simulate(a),
         Cmd::Detect(a) => detect(a),
@@ -199,7 +199,7 @@ fn simulate(a: SimArgs) -> anyhow::Result<()> {
     .map_err(lidar_err)?;
     let secs = prog.finish();
     let urban = m.frames.iter().filter(|f| f.1 == SceneKind::Urban).count();
-    println!(
+    outln!(
         "wrote {} synthetic frames ({} urban, {} highway) to {} in {:.1} s (seed {})",
         m.frames.len(),
         urban,
@@ -207,7 +207,7 @@ fn simulate(a: SimArgs) -> anyhow::Result<()> {
         a.out.display(),
         secs,
         a.seed
-    );
+    )?;
     Ok(())
 }
 
@@ -274,7 +274,7 @@ fn detect(a: DetectArgs) -> anyhow::Result<()> {
         match (&a.out, many) {
             (Some(o), true) => write(&o.join(format!("{stem}.csv")), &csv)?,
             (Some(o), false) => write(o, &csv)?,
-            (None, false) => print!("{csv}"),
+            (None, false) => out!("{csv}")?,
             (None, true) => {}
         }
         if let Some(pl) = &a.plot {
@@ -317,13 +317,13 @@ fn detect(a: DetectArgs) -> anyhow::Result<()> {
             m.name()
         );
         if many || a.out.is_some() {
-            println!("{msg}")
+            outln!("{msg}")?
         } else {
             eprintln!("{msg}")
         }
     }
     if many {
-        println!("{} scans, {} curb points", files.len(), total);
+        outln!("{} scans, {} curb points", files.len(), total)?;
     }
     Ok(())
 }
@@ -416,19 +416,27 @@ fn evaluate(a: EvalArgs) -> anyhow::Result<()> {
     } else {
         "scans"
     };
-    println!(
+    outln!(
         "{label}: curb points, correct within {} m of the true curb line; recall over visible ring crossings (found by a correct same-ring detection within {} m); range ≤ {} m; {} frames",
-        a.tolerance_m, ep.recall_radius_m, a.max_range_m, all.frames
-    );
-    println!(
+        a.tolerance_m,
+        ep.recall_radius_m,
+        a.max_range_m,
+        all.frames
+    )?;
+    outln!(
         "{:<9} {:<7} {:>6} {:>9} {:>7} {:>7}",
-        "scene", "method", "frames", "precision", "recall", "F"
-    );
+        "scene",
+        "method",
+        "frames",
+        "precision",
+        "recall",
+        "F"
+    )?;
     let mut rows = vec![("all", &all)];
     rows.extend(by.iter().map(|(k, v)| (*k, v)));
     for (name, t) in &rows {
         for (mname, c) in [("igpr", &t.igpr), ("ransac", &t.ransac)] {
-            println!(
+            outln!(
                 "{:<9} {:<7} {:>6} {:>9.3} {:>7.3} {:>7.3}",
                 name,
                 mname,
@@ -436,11 +444,11 @@ fn evaluate(a: EvalArgs) -> anyhow::Result<()> {
                 c.precision(),
                 c.recall(),
                 c.f()
-            );
+            )?;
         }
     }
     let threads = rayon::current_num_threads();
-    println!(
+    outln!(
         "iGPR detect: {:.0} points/s, {:.1} ms/frame ({} threads, {} build)",
         pps,
         if all.frames > 0 {
@@ -454,7 +462,7 @@ fn evaluate(a: EvalArgs) -> anyhow::Result<()> {
         } else {
             "release"
         }
-    );
+    )?;
     if let Some(j) = &a.json {
         let by_scene: serde_json::Map<String, serde_json::Value> = by
             .iter()

@@ -10,81 +10,80 @@ use curb_igpr::score::{ChannelTruth, FrameTruth, Scorer};
 use curb_igpr::{FeatureExtractor, GpParams, LeddarParams, Theta};
 use curb_sim::Simulator;
 
-use super::features::read_params;
-use super::simulate::{load_config, sim_error};
+use crate::shared::{load_config, read_params, sim_error};
 
 /// Arguments of `curbfuse bench igpr`.
 #[derive(Debug, Clone, clap::Args)]
-pub struct Args {
+pub(crate) struct Args {
     /// Simulated frames to evaluate.
     #[arg(long, default_value_t = 3000)]
-    pub frames: u64,
+    pub(crate) frames: u64,
     /// Simulator seed.
     #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    pub(crate) seed: u64,
     /// Simulator configuration (TOML); defaults when omitted.
     #[arg(long)]
-    pub config: Option<PathBuf>,
+    pub(crate) config: Option<PathBuf>,
     /// Spurious-return probability per channel for the outlier-recall run (overrides the
     /// config's `leddar.spurious_probability`, so enough outliers are injected to measure).
     #[arg(long, default_value_t = 0.03)]
-    pub spurious: f64,
+    pub(crate) spurious: f64,
     /// iGPR/feature parameters (TOML, `LeddarParams`).
     #[arg(long)]
-    pub params: Option<PathBuf>,
+    pub(crate) params: Option<PathBuf>,
     /// Points of the GP timing problem.
     #[arg(long, default_value_t = 500)]
-    pub gp_n: usize,
+    pub(crate) gp_n: usize,
     /// Write the results as JSON here too.
     #[arg(long)]
-    pub json: Option<PathBuf>,
+    pub(crate) json: Option<PathBuf>,
 }
 
 /// What `bench igpr` measured.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct BenchIgprResult {
+pub(crate) struct BenchIgprResult {
     /// Frames evaluated.
-    pub frames: u64,
+    pub(crate) frames: u64,
     /// Frames with a true drop ≥ 5 cm whose edge lies inside the beams' footprint.
-    pub step_frames: usize,
+    pub(crate) step_frames: usize,
     /// Of those, frames where a step was detected.
-    pub step_detected: usize,
+    pub(crate) step_detected: usize,
     /// Median |estimated − true| step height over detected step frames, metres.
-    pub median_step_height_error_m: Option<f64>,
+    pub(crate) median_step_height_error_m: Option<f64>,
     /// Median |estimated − true| step distance over detected step frames, metres.
-    pub median_step_distance_error_m: Option<f64>,
+    pub(crate) median_step_distance_error_m: Option<f64>,
     /// Frames without a true edge ahead in the footprint on which a step was reported.
-    pub false_step_frames: usize,
+    pub(crate) false_step_frames: usize,
     /// Frames without a true edge in the footprint.
-    pub flat_frames: usize,
+    pub(crate) flat_frames: usize,
     /// Spurious returns (simulator truth) among returns of fitted frames.
-    pub spurious_returns: usize,
+    pub(crate) spurious_returns: usize,
     /// Fraction of them classified as outliers by iGPR.
-    pub outlier_recall: Option<f64>,
+    pub(crate) outlier_recall: Option<f64>,
     /// Spurious returns more than 3 cm off the true ground (visibly off the profile).
-    pub spurious_returns_off_ground: usize,
+    pub(crate) spurious_returns_off_ground: usize,
     /// Outlier recall over those.
-    pub outlier_recall_off_ground: Option<f64>,
+    pub(crate) outlier_recall_off_ground: Option<f64>,
     /// Pavement returns (ground truth pavement under the walker) wrongly called outliers.
-    pub pavement_false_outlier_rate: Option<f64>,
+    pub(crate) pavement_false_outlier_rate: Option<f64>,
     /// Frames whose features were (partly) undefined.
-    pub undefined_frames: usize,
+    pub(crate) undefined_frames: usize,
     /// Mean µs per frame of feature extraction (fixed θ, one thread).
-    pub us_per_frame: f64,
+    pub(crate) us_per_frame: f64,
     /// GP problem size.
-    pub gp_n: usize,
+    pub(crate) gp_n: usize,
     /// Median ms of fit (Cholesky) + predict mean and std at N test points, fixed θ.
-    pub gp_fit_predict_ms: f64,
+    pub(crate) gp_fit_predict_ms: f64,
     /// Median ms of one log marginal likelihood + gradient evaluation.
-    pub gp_lml_grad_ms: f64,
+    pub(crate) gp_lml_grad_ms: f64,
     /// ms of a full hyper-parameter learning (BFGS, 3 restarts).
-    pub gp_learn_ms: f64,
+    pub(crate) gp_learn_ms: f64,
     /// Log marginal likelihood + gradient evaluations of that learning (all starts).
-    pub gp_learn_evaluations: u64,
+    pub(crate) gp_learn_evaluations: u64,
     /// ns per 16 × 16 kernel factorisation with faer (in place, no allocation).
-    pub chol16_faer_ns: f64,
+    pub(crate) chol16_faer_ns: f64,
     /// ns per 16 × 16 kernel factorisation with a textbook loop.
-    pub chol16_plain_ns: f64,
+    pub(crate) chol16_plain_ns: f64,
 }
 
 fn pseudo_noise(i: usize) -> f64 {
@@ -95,7 +94,7 @@ fn pseudo_noise(i: usize) -> f64 {
 
 /// The N-point timing problem shared with bench/gp_bench.py: x = 10 i / N,
 /// y = sin x + 0.1 noise, θ = (1, 1, 0.1), test points offset by half a step.
-pub fn gp_problem(n: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+pub(crate) fn gp_problem(n: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
     let x: Vec<f64> = (0..n).map(|i| 10.0 * i as f64 / n as f64).collect();
     let y = x
         .iter()
@@ -137,7 +136,7 @@ fn time_ms<T>(reps: usize, mut f: impl FnMut() -> anyhow::Result<T>) -> anyhow::
 }
 
 /// Run the benchmark; prints a summary and returns the numbers.
-pub fn bench_igpr(args: &Args) -> anyhow::Result<BenchIgprResult> {
+pub(crate) fn bench_igpr(args: &Args) -> anyhow::Result<BenchIgprResult> {
     let mut cfg = load_config(args.config.as_deref())?;
     cfg.leddar.spurious_probability = args.spurious;
     let params = match &args.params {
@@ -218,47 +217,56 @@ pub fn bench_igpr(args: &Args) -> anyhow::Result<BenchIgprResult> {
     };
     let cm = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{:.1} cm", 100.0 * v));
     let pc = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{:.1} %", 100.0 * v));
-    println!(
+    outln!(
         "bench igpr: {} simulated frames (seed {}, spurious p {})",
-        r.frames, args.seed, args.spurious
-    );
-    println!(
+        r.frames,
+        args.seed,
+        args.spurious
+    )?;
+    outln!(
         "  steps >= 5 cm in view: {} frames, detected {} ({}); median |dh| {} (goal <= 1.5 cm), median |dd| {} (goal <= 10 cm)",
         r.step_frames,
         r.step_detected,
         pc(acc.detection_rate()),
         cm(r.median_step_height_error_m),
         cm(r.median_step_distance_error_m)
-    );
-    println!(
+    )?;
+    outln!(
         "  false steps: {} of {} frames without an edge in view",
-        r.false_step_frames, r.flat_frames
-    );
-    println!(
+        r.false_step_frames,
+        r.flat_frames
+    )?;
+    outln!(
         "  outlier recall on spurious returns: {} of {} (goal >= 95 %); > 3 cm off the ground: {} of {}; pavement false-outlier rate {}",
         pc(r.outlier_recall),
         r.spurious_returns,
         pc(r.outlier_recall_off_ground),
         r.spurious_returns_off_ground,
         pc(r.pavement_false_outlier_rate)
-    );
-    println!(
+    )?;
+    outln!(
         "  features: {:.2} us/frame (goal <= 50 us); undefined frames: {}",
-        r.us_per_frame, r.undefined_frames
-    );
-    println!(
+        r.us_per_frame,
+        r.undefined_frames
+    )?;
+    outln!(
         "  GP N={}: fit+predict(mean,std) {:.2} ms; lml+grad {:.2} ms; learn (BFGS, 3 restarts) {:.1} ms ({} lml+grad evaluations)",
-        r.gp_n, r.gp_fit_predict_ms, r.gp_lml_grad_ms, r.gp_learn_ms, r.gp_learn_evaluations
-    );
-    println!(
+        r.gp_n,
+        r.gp_fit_predict_ms,
+        r.gp_lml_grad_ms,
+        r.gp_learn_ms,
+        r.gp_learn_evaluations
+    )?;
+    outln!(
         "  16x16 kernel Cholesky: faer {:.0} ns, textbook loop {:.0} ns",
-        r.chol16_faer_ns, r.chol16_plain_ns
-    );
+        r.chol16_faer_ns,
+        r.chol16_plain_ns
+    )?;
     Ok(r)
 }
 
 /// Run the command.
-pub fn run(args: Args) -> anyhow::Result<()> {
+pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     let r = bench_igpr(&args)?;
     if let Some(p) = &args.json {
         std::fs::write(p, serde_json::to_string_pretty(&r)?)

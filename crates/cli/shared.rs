@@ -1,0 +1,277 @@
+//! Helpers that several commands share (one place instead of commands importing each other):
+//! simulator configuration and thread pools, iGPR feature extraction over a dataset, and the
+//! training glue of `train` and `compare` (config errors, the default dataset, progress, frame
+//! cache, export).
+use std::path::Path;
+
+use anyhow::Context;
+use curb_data::{Dataset, LeddarRecord};
+use curb_igpr::{FeatureExtractor, LeddarFeatures, LeddarParams};
+use curb_sim::SimConfig;
+
+use crate::bad_input;
+
+/// Load the configuration of `--config`, or the default; errors are bad input (exit 2).
+pub(crate) fn load_config(path: Option<&std::path::Path>) -> anyhow::Result<SimConfig> {
+    match path {
+        Some(p) => SimConfig::load(p).map_err(sim_error),
+        None => Ok(SimConfig::default()),
+    }
+}
+
+/// Map a curb-sim error to the CLI's exit codes: configuration and output-directory problems
+/// are bad input (2); I/O and encoding failures are internal (1).
+pub(crate) fn sim_error(e: curb_sim::Error) -> anyhow::Error {
+    match e {
+        curb_sim::Error::Config { .. }
+        | curb_sim::Error::ConfigParse { .. }
+        | curb_sim::Error::OutDirNotEmpty { .. }
+        | curb_sim::Error::OutNotDir { .. } => bad_input(e),
+        other => anyhow::Error::new(other),
+    }
+}
+
+/// Run `f` on a rayon pool of `threads` workers (or the global pool).
+pub(crate) fn with_threads<T: Send>(
+    threads: Option<usize>,
+    f: impl FnOnce() -> T + Send,
+) -> anyhow::Result<T> {
+    match threads {
+        Some(0) => Err(bad_input(anyhow::anyhow!("--threads must be at least 1"))),
+        Some(n) => {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .context("cannot start the worker threads")?;
+            Ok(pool.install(f))
+        }
+        None => Ok(f()),
+    }
+}
+
+/// Read `LeddarParams` from a TOML file (missing keys take their defaults).
+pub(crate) fn read_params(path: &Path) -> anyhow::Result<LeddarParams> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("{}: cannot read", path.display()))
+        .map_err(bad_input)?;
+    let params: LeddarParams = toml::from_str(&text)
+        .with_context(|| format!("{}: bad iGPR parameters", path.display()))
+        .map_err(bad_input)?;
+    // Range checks now, so the error names this file rather than the dataset.
+    FeatureExtractor::new(&curb_data::LeddarGeometry::default(), params.clone())
+        .with_context(|| format!("{}: bad iGPR parameters", path.display()))
+        .map_err(bad_input)?;
+    Ok(params)
+}
+
+/// Features of every Leddar frame of `ds`, in record order. Fails (bad input) on an invalid
+/// distance or geometry, naming the frame's line.
+pub(crate) fn dataset_features(
+    ds: &Dataset,
+    params: &LeddarParams,
+) -> anyhow::Result<Vec<LeddarFeatures>> {
+    let recs = leddar_records(ds)?;
+    let ex = FeatureExtractor::new(&ds.geometry(), params.clone())
+        .context("dataset.toml [leddar]")
+        .map_err(bad_input)?;
+    recs.iter()
+        .map(|r| {
+            ex.features(&r.distances)
+                .with_context(|| format!("Leddar frame at line {}", r.line))
+                .map_err(bad_input)
+        })
+        .collect()
+}
+
+pub(crate) fn leddar_records(ds: &Dataset) -> anyhow::Result<&[LeddarRecord]> {
+    match &ds.leddar {
+        Some(r) => Ok(r),
+        None => Err(bad_input(anyhow::anyhow!(
+            "{}: the dataset has no Leddar stream (leddar.csv or LJR)",
+            ds.root.display()
+        ))),
+    }
+}
+
+/// Baseline predictions for `curbfuse compare`: fit the iGPR logistic baseline on the
+/// features of `train` (features + labels) and predict `val`.
+#[cfg(feature = "train")]
+pub(crate) fn baseline(
+    train: &[(LeddarFeatures, curb_data::Label)],
+    val: &[LeddarFeatures],
+) -> anyhow::Result<Vec<(curb_data::Label, f64)>> {
+    Ok(curb_igpr::baseline_predict(train, val)?)
+}
+
+/// Training glue shared by `train` and `compare`.
+#[cfg(feature = "train")]
+pub(crate) mod training {
+    use std::io::IsTerminal;
+    use std::path::{Path, PathBuf};
+
+    use anyhow::Context;
+    use curb_model::Error as ModelError;
+    use curb_model::config::TrainConfig;
+    use curb_model::train::{EpochRow, Observer};
+
+    use crate::bad_input;
+    use crate::progress::Progress;
+
+    /// Map a curb-model error to the CLI's exit codes (2 for bad input).
+    pub(crate) fn model_err(e: ModelError) -> anyhow::Error {
+        if e.is_bad_input() {
+            bad_input(e)
+        } else {
+            anyhow::Error::new(e)
+        }
+    }
+
+    /// The dataset directory of a config: `data.dir`, or the cached simulated default (made now when
+    /// missing).
+    pub(crate) fn dataset_dir(cfg: &TrainConfig) -> anyhow::Result<PathBuf> {
+        if let Some(d) = cfg.data_dir() {
+            return Ok(d);
+        }
+        let frames = cfg.data.frames as u64;
+        let seed = cfg.data.sim_seed;
+        let interval = cfg.data.sim_frame_interval_ms;
+        // Keyed by the scene model's version too: a simulator that changed never reuses old frames.
+        let version = curb_sim::SIM_VERSION;
+        let name = format!("default-{frames}-{seed}-{interval}ms-sim{version}");
+        let dir = PathBuf::from("runs").join("datasets").join(&name);
+        if dir.join("dataset.toml").is_file() {
+            return Ok(dir);
+        }
+        let parent = dir.parent().unwrap_or(Path::new("."));
+        std::fs::create_dir_all(parent)
+            .with_context(|| format!("creating {}", parent.display()))?;
+        // Simulate into a temp dir and rename: an interrupted simulation never looks complete.
+        let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&tmp);
+        eprintln!(
+            "simulating the built-in default dataset ({frames} frames, seed {seed}, one frame every \
+             {interval} ms) into {}",
+            dir.display()
+        );
+        let mut bar = Progress::new("simulate", frames);
+        let sim_cfg = curb_sim::SimConfig {
+            frame_interval_ms: interval,
+            ..curb_sim::SimConfig::default()
+        };
+        let res = curb_sim::simulate(&sim_cfg, &tmp, frames, seed, &mut |done| bar.set(done, ""));
+        bar.finish();
+        if let Err(e) = res {
+            let _ = std::fs::remove_dir_all(&tmp);
+            return Err(anyhow::Error::new(e).context("simulating the default dataset"));
+        }
+        match std::fs::rename(&tmp, &dir) {
+            Ok(()) => {}
+            // Another process finished first: use its copy.
+            Err(_) if dir.join("dataset.toml").is_file() => {
+                let _ = std::fs::remove_dir_all(&tmp);
+            }
+            Err(e) => return Err(e).with_context(|| format!("renaming to {}", dir.display())),
+        }
+        Ok(dir)
+    }
+
+    /// Progress output: a bar per epoch on a TTY, and one plain summary line per epoch on stderr.
+    pub(crate) struct CliObserver {
+        bar: Option<Progress>,
+        tty: bool,
+        /// Prefix of every line (e.g. the branch name in `compare`).
+        pub(crate) prefix: String,
+    }
+
+    impl CliObserver {
+        /// A new observer.
+        pub(crate) fn new(prefix: &str) -> Self {
+            CliObserver {
+                bar: None,
+                tty: std::io::stderr().is_terminal(),
+                prefix: prefix.to_string(),
+            }
+        }
+    }
+
+    impl Observer for CliObserver {
+        fn epoch_start(&mut self, epoch: usize, epochs: usize, steps: usize) {
+            if self.tty {
+                self.bar = Some(Progress::new(
+                    &format!("{}epoch {epoch}/{epochs}", self.prefix),
+                    steps as u64,
+                ));
+            }
+        }
+        fn step(&mut self, done: usize, loss: f64) {
+            if let Some(b) = &mut self.bar {
+                b.set(done as u64, &format!("loss {loss:.4}"));
+            }
+        }
+        fn epoch_end(&mut self, r: &EpochRow, best: bool) {
+            if let Some(b) = self.bar.take() {
+                b.finish();
+            }
+            eprintln!(
+                "{}epoch {:>3} [{}] {:>7.1}s  train loss {:.4} acc {:.4}  val loss {:.4} acc {:.4} \
+                 P/R pos {}/{}  lr {:.2e}{}",
+                self.prefix,
+                r.epoch,
+                r.stage,
+                r.time_s,
+                r.train_loss,
+                r.train_acc,
+                r.val_loss,
+                r.val_acc,
+                curb_report::metrics::fmt_metric(r.val_precision_pos),
+                curb_report::metrics::fmt_metric(r.val_recall_pos),
+                r.lr,
+                if best { "  *best" } else { "" }
+            );
+        }
+        fn note(&mut self, msg: &str) {
+            eprintln!("{}{msg}", self.prefix);
+        }
+    }
+
+    /// Where decoded camera frames are cached (curb-data's u8 frame cache, one file per dataset,
+    /// keyed by the dataset's content): `runs/cache`, beside `runs/datasets`.
+    pub(crate) fn cache_dir() -> PathBuf {
+        PathBuf::from("runs").join("cache")
+    }
+
+    /// Open, pair and split `data_dir` for `cfg`, building the frame cache with a progress bar.
+    pub(crate) fn prepare(
+        data_dir: &Path,
+        cfg: &TrainConfig,
+    ) -> anyhow::Result<curb_model::data::Prepared> {
+        let bar = std::cell::RefCell::new(None::<Progress>);
+        let progress = |done: usize, total: usize| {
+            let mut b = bar.borrow_mut();
+            let p = b.get_or_insert_with(|| Progress::new("cache frames", total as u64));
+            p.set(done as u64, "");
+        };
+        let data = curb_model::data::Prepared::open(data_dir, cfg, &cache_dir(), &progress)
+            .map_err(model_err);
+        if let Some(p) = bar.into_inner() {
+            p.finish();
+        }
+        data
+    }
+
+    /// Export `weights/best.ckpt` of a run to `best.onnx` (+ `model.json`) beside it, when this build
+    /// has the exporter; failures are reported, not fatal (the burn weights are the result).
+    pub(crate) fn export_best(run_dir: &Path) {
+        let best = run_dir.join("weights").join("best.ckpt");
+        let out = run_dir.join("best.onnx");
+        let res = curb_model::Trained::load(&best)
+            .and_then(|t| curb_model::export::export_trained(&t, &out, env!("CARGO_PKG_VERSION")));
+        match res {
+            Ok(_) => eprintln!("exported {}", out.display()),
+            Err(e) => eprintln!(
+                "note: ONNX export failed ({e}); the burn weights are in {}",
+                best.display()
+            ),
+        }
+    }
+}
