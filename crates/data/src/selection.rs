@@ -31,6 +31,21 @@ impl Selection {
     }
 }
 
+/// Refuse a dataset that lacks a stream a model with `branches` reads.
+pub fn require_streams(ds: &Dataset, branches: Branches) -> Result<()> {
+    let missing = if branches.uses_camera() && ds.camera.is_none() {
+        "camera frames (camera.csv)"
+    } else if branches.uses_leddar() && ds.leddar.is_none() {
+        "Leddar frames (leddar.csv or LJR)"
+    } else {
+        return Ok(());
+    };
+    Err(Error::Dataset {
+        path: ds.root.clone(),
+        message: format!("a {branches} model needs {missing}, which the dataset lacks"),
+    })
+}
+
 /// The pairing a model with `branches` gets on `ds` when nothing else is known: its one stream
 /// for a single-branch model, the dataset's default mode for fusion.
 pub fn branch_default_mode(ds: &Dataset, branches: Branches) -> PairingMode {
@@ -156,10 +171,13 @@ mod tests {
     }
 
     #[test]
-    fn fusion_without_a_camera_stream_is_refused() {
+    fn a_model_without_its_stream_is_refused() {
         let (_dir, ds) = walks(2);
         let mut s = default_settings(&ds, Branches::Leddar, 0);
         s.pairing = PairingMode::CameraOnly;
         assert!(select(&ds, &s).is_err());
+        assert!(require_streams(&ds, Branches::Leddar).is_ok());
+        let e = require_streams(&ds, Branches::Fusion).unwrap_err();
+        assert!(e.to_string().contains("needs camera frames"), "{e}");
     }
 }

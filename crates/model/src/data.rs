@@ -85,18 +85,7 @@ impl Prepared {
         progress: &dyn Fn(usize, usize),
     ) -> Result<Self> {
         let branches = cfg.model.branches;
-        if branches.uses_camera() && ds.camera.is_none() {
-            return Err(Error::Data(format!(
-                "{}: model.branches = {branches} needs camera.csv, which the dataset lacks",
-                ds.root.display()
-            )));
-        }
-        if branches.uses_leddar() && ds.leddar.is_none() {
-            return Err(Error::Data(format!(
-                "{}: model.branches = {branches} needs Leddar frames, which the dataset lacks",
-                ds.root.display()
-            )));
-        }
+        curb_data::selection::require_streams(&ds, branches)?;
         let mode = pairing_mode(cfg, &ds);
         let settings = RunSplit {
             pairing: mode,

@@ -327,6 +327,112 @@ pub fn evaluate_prepared(
     )?)
 }
 
+/// Where a run starts: the network (autodiff), its average, the optimizer, the progress and the
+/// epochs so far.
+struct Start {
+    model: FusionNet,
+    ema: Option<FusionNet>,
+    optim: ModuleOptimizer,
+    progress: Progress,
+    history: History,
+}
+
+/// Continue the run in `paths` from its `weights/last.ckpt`; its config must equal `cfg`.
+fn resume_from(
+    cfg: &TrainConfig,
+    cfg_text: &str,
+    paths: &RunPaths,
+    device: &Device,
+    plain: &Device,
+    obs: &mut dyn Observer,
+) -> Result<Start> {
+    let run_dir = paths.dir.as_path();
+    let ck = Checkpoint::read(&paths.last())?;
+    if ck.header.run_config != cfg_text {
+        let old: TrainConfig =
+            toml::from_str(&ck.header.run_config).map_err(|e| Error::Resume {
+                run: run_dir.to_path_buf(),
+                message: format!("its checkpoint config does not parse: {e}"),
+            })?;
+        let d = crate::config::diff(&old, cfg);
+        if !d.is_empty() {
+            return Err(Error::Resume {
+                run: run_dir.to_path_buf(),
+                message: format!(
+                    "the config differs from the run's (run → given):\n  {}",
+                    d.join("\n  ")
+                ),
+            });
+        }
+    }
+    // With a weight average, `model` holds the average and `train_model` the optimizer's
+    // weights; without one, `model` is both.
+    let averaged = cfg.train.ema_decay > 0.0;
+    let train_section = if averaged { "train_model" } else { "model" };
+    let model = ck.load_section(train_section, &paths.last(), device)?;
+    let ema = if averaged {
+        Some(ck.load_model(&paths.last(), plain)?)
+    } else {
+        None
+    };
+    let optim_bytes = ck.section("optimizer").ok_or_else(|| Error::Checkpoint {
+        path: paths.last(),
+        message: "no optimizer section (not a `last` checkpoint?)".into(),
+    })?;
+    let optim = optimizer(cfg)
+        .from_bytes(Bytes::from_bytes_vec(optim_bytes.to_vec()))
+        .map_err(|e| Error::Checkpoint {
+            path: paths.last(),
+            message: format!("optimizer section: {e}"),
+        })?;
+    let history: History = ck
+        .section("history")
+        .map(serde_json::from_slice)
+        .transpose()
+        .map_err(|e| Error::Checkpoint {
+            path: paths.last(),
+            message: format!("history section: {e}"),
+        })?
+        .unwrap_or_default();
+    obs.note(&format!(
+        "resuming {} from epoch {} (step {})",
+        run_dir.display(),
+        ck.header.progress.epoch,
+        ck.header.progress.step
+    ));
+    Ok(Start {
+        model,
+        ema,
+        optim,
+        progress: ck.header.progress,
+        history,
+    })
+}
+
+/// Start a new run in `paths`: its directory and `config.toml`, seeded fresh weights.
+fn start_fresh(
+    cfg: &TrainConfig,
+    cfg_text: &str,
+    paths: &RunPaths,
+    net_cfg: &crate::model::FusionNetConfig,
+    device: &Device,
+) -> Result<Start> {
+    let run_dir = paths.dir.as_path();
+    std::fs::create_dir_all(run_dir.join("weights"))
+        .map_err(|e| Error::io(run_dir.join("weights"), e))?;
+    curb_data::write::write_atomic(&paths.config(), cfg_text.as_bytes())?;
+    device.seed(cfg.train.seed);
+    let model = net_cfg.init(device);
+    let ema = (cfg.train.ema_decay > 0.0).then(|| model.valid());
+    Ok(Start {
+        model,
+        ema,
+        optim: optimizer(cfg),
+        progress: Progress::default(),
+        history: History::default(),
+    })
+}
+
 /// Train according to `cfg` into `run_dir`. With `resume`, continue from its
 /// `weights/last.ckpt` (whose config must equal `cfg`; the caller checks and reports diffs).
 pub fn train(
@@ -345,76 +451,18 @@ pub fn train(
     let net_cfg = cfg.model.to_burn();
     net_cfg.check()?;
 
-    let (mut model, ema, mut optim, mut progress, mut history) = if resume {
-        let ck = Checkpoint::read(&paths.last())?;
-        if ck.header.run_config != cfg_text {
-            let old: TrainConfig =
-                toml::from_str(&ck.header.run_config).map_err(|e| Error::Resume {
-                    run: run_dir.to_path_buf(),
-                    message: format!("its checkpoint config does not parse: {e}"),
-                })?;
-            let d = crate::config::diff(&old, cfg);
-            if !d.is_empty() {
-                return Err(Error::Resume {
-                    run: run_dir.to_path_buf(),
-                    message: format!(
-                        "the config differs from the run's (run → given):\n  {}",
-                        d.join("\n  ")
-                    ),
-                });
-            }
-        }
-        // With a weight average, `model` holds the average and `train_model` the optimizer's
-        // weights; without one, `model` is both.
-        let averaged = cfg.train.ema_decay > 0.0;
-        let train_section = if averaged { "train_model" } else { "model" };
-        let model = ck.load_section(train_section, &paths.last(), &device)?;
-        let ema = if averaged {
-            Some(ck.load_model(&paths.last(), &plain)?)
-        } else {
-            None
-        };
-        let optim_bytes = ck.section("optimizer").ok_or_else(|| Error::Checkpoint {
-            path: paths.last(),
-            message: "no optimizer section (not a `last` checkpoint?)".into(),
-        })?;
-        let optim = optimizer(cfg)
-            .from_bytes(Bytes::from_bytes_vec(optim_bytes.to_vec()))
-            .map_err(|e| Error::Checkpoint {
-                path: paths.last(),
-                message: format!("optimizer section: {e}"),
-            })?;
-        let history: History = ck
-            .section("history")
-            .map(serde_json::from_slice)
-            .transpose()
-            .map_err(|e| Error::Checkpoint {
-                path: paths.last(),
-                message: format!("history section: {e}"),
-            })?
-            .unwrap_or_default();
-        obs.note(&format!(
-            "resuming {} from epoch {} (step {})",
-            run_dir.display(),
-            ck.header.progress.epoch,
-            ck.header.progress.step
-        ));
-        (model, ema, optim, ck.header.progress, history)
+    let start = if resume {
+        resume_from(cfg, &cfg_text, &paths, &device, &plain, obs)?
     } else {
-        std::fs::create_dir_all(run_dir.join("weights"))
-            .map_err(|e| Error::io(run_dir.join("weights"), e))?;
-        curb_data::write::write_atomic(&paths.config(), cfg_text.as_bytes())?;
-        device.seed(cfg.train.seed);
-        let model = net_cfg.init(&device);
-        let ema = (cfg.train.ema_decay > 0.0).then(|| model.valid());
-        (
-            model,
-            ema,
-            optimizer(cfg),
-            Progress::default(),
-            History::default(),
-        )
+        start_fresh(cfg, &cfg_text, &paths, &net_cfg, &device)?
     };
+    let Start {
+        mut model,
+        ema,
+        mut optim,
+        mut progress,
+        mut history,
+    } = start;
     model.check_inputs(data.has_camera(), data.has_leddar())?;
     let mut ema = ema.map(|m| Ema::new(m, cfg.train.ema_decay, cfg.train.ema_tau));
     if ema.is_some() {

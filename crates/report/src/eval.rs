@@ -145,18 +145,7 @@ pub fn choose(
     split: SplitChoice,
     seed: Option<u64>,
 ) -> Result<Chosen> {
-    if branches.uses_camera() && ds.camera.is_none() {
-        return Err(Error::Invalid(format!(
-            "{}: a {branches} model needs camera frames (camera.csv)",
-            ds.root.display()
-        )));
-    }
-    if branches.uses_leddar() && ds.leddar.is_none() {
-        return Err(Error::Invalid(format!(
-            "{}: a {branches} model needs Leddar frames (leddar.csv or LJR)",
-            ds.root.display()
-        )));
-    }
+    selection::require_streams(ds, branches)?;
     let own = run.is_some_and(|r| !r.dataset.is_empty() && r.dataset == ds.fingerprint());
     let mut settings = match run {
         Some(r) if own => r.clone(),

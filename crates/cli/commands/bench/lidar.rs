@@ -69,7 +69,7 @@ pub(crate) fn measure(a: &Args) -> anyhow::Result<(f64, Timing, Timing)> {
 pub(crate) fn run(a: Args) -> anyhow::Result<()> {
     let (npts, ig, rs) = measure(&a)?;
     let profile = if cfg!(debug_assertions) {
-        "dev profile (opt-level 1 for curbfuse crates)"
+        "dev profile (curb-lidar and its dependencies as in release)"
     } else {
         "release"
     };
