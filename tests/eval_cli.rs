@@ -180,7 +180,11 @@ fn printing_into_a_closed_pipe_stops_quietly() {
     );
     // One line per scan: the reader is gone after the first.
     let out = dir.join("curbs").display().to_string();
-    let (code, err) = close_early(dir, &["lidar", "detect", "--in", &scans, "--out", &out], 4);
+    let (code, err) = close_early(
+        dir,
+        &["lidar", "detect", "--data", &scans, "--out", &out],
+        4,
+    );
     assert_eq!(code, Some(0), "{err}");
     assert!(!err.contains("panicked"), "{err}");
 }

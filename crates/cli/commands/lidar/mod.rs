@@ -83,7 +83,7 @@ struct SimArgs {
 #[derive(Debug, clap::Args)]
 struct DetectArgs {
     /// A scan file or a directory of scans (its `velodyne/` subdirectory when present).
-    #[arg(long = "in", value_name = "SCAN|DIR")]
+    #[arg(long = "data", visible_alias = "in", value_name = "SCAN|DIR")]
     input: PathBuf,
     /// Output CSV (x,y,z,ring,height_above_road_m) for one scan, a directory for many; stdout
     /// when omitted for one scan.
