@@ -4,7 +4,7 @@ use std::io::Read;
 use std::path::Path;
 use std::process::{Command, Stdio};
 
-use crate::util::{curbfuse_ok, tempdir};
+use crate::util::{curbfuse_ok, read_json as json, simulated, tempdir};
 
 /// A tiny model whose run puts half of the sessions in val (the default is 0.3) with its own
 /// seed, so that evaluating with the dataset defaults would pick other frames.
@@ -25,22 +25,6 @@ lr = 0.003
 threads = 2
 seed = 3
 "#;
-
-fn json(path: &Path) -> serde_json::Value {
-    let text =
-        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: not JSON: {e}", path.display()))
-}
-
-/// Simulate `frames` frames with `seed` into `dir/name`.
-fn simulate(dir: &Path, name: &str, frames: &str, seed: &str) -> String {
-    let d = dir.join(name).display().to_string();
-    curbfuse_ok(
-        dir,
-        &["simulate", "--out", &d, "--frames", frames, "--seed", seed],
-    );
-    d
-}
 
 /// Train the tiny half-val model on `data` as run `t` and export it.
 #[cfg(feature = "train")]
@@ -66,7 +50,7 @@ fn train_half_val(dir: &Path, data: &str) {
 fn val_evaluates_the_runs_own_val_frames_and_all_frames_of_another_dataset() {
     let tmp = tempdir();
     let dir = tmp.path();
-    let data = simulate(dir, "data", "60", "5");
+    let data = simulated(dir, 60, 5).display().to_string();
     train_half_val(dir, &data);
     let metrics = json(&dir.join("runs/train/t/metrics.json"));
     let val_n = metrics["n"].as_u64().unwrap();
@@ -104,7 +88,9 @@ fn val_evaluates_the_runs_own_val_frames_and_all_frames_of_another_dataset() {
     }
 
     // Another dataset: every frame, and the report says so.
-    let other = simulate(dir, "other", "30", "9");
+    let other_dir = dir.join("other");
+    std::fs::create_dir_all(&other_dir).unwrap();
+    let other = simulated(&other_dir, 30, 9).display().to_string();
     let j = dir.join("other.json");
     let out = curbfuse_ok(
         dir,
@@ -194,7 +180,7 @@ fn printing_into_a_closed_pipe_stops_quietly() {
 fn predict_streams_into_a_closed_pipe_and_into_a_file() {
     let tmp = tempdir();
     let dir = tmp.path();
-    let data = simulate(dir, "data", "60", "5");
+    let data = simulated(dir, 60, 5).display().to_string();
     train_half_val(dir, &data);
     let (code, err) = close_early(
         dir,
