@@ -114,15 +114,21 @@ impl GroundFit for Igpr {
 mod tests {
     use super::*;
 
-    #[test]
-    fn igpr_rejects_a_step_outlier_run() {
-        // Road (flat, zero) to 8 m, then a 0.15 m raised sidewalk.
+    /// Road (flat, zero) from 4 m to 8 m, then a 0.15 m raised sidewalk to 18.5 m, every 0.5 m;
+    /// the initial training set is the road below 6 m.
+    fn step_profile() -> (Vec<f64>, Vec<f64>, Vec<bool>) {
         let r: Vec<f64> = (0..30).map(|i| 4.0 + i as f64 * 0.5).collect();
-        let z: Vec<f64> = r
+        let z = r
             .iter()
             .map(|&v| if v > 8.0 { 0.15 } else { 0.0 })
             .collect();
-        let init: Vec<bool> = r.iter().map(|&v| v < 6.0).collect();
+        let init = r.iter().map(|&v| v < 6.0).collect();
+        (r, z, init)
+    }
+
+    #[test]
+    fn igpr_rejects_a_step_outlier_run() {
+        let (r, z, init) = step_profile();
         let q = [5.0, 7.0];
         let mut out = [9.0; 2];
         let m = Igpr::new(&IgprSettings::default())
@@ -136,12 +142,7 @@ mod tests {
     #[test]
     fn settings_reach_the_fit() {
         // σn far above the 0.15 m step makes the sidewalk look like noise: every point an inlier.
-        let r: Vec<f64> = (0..30).map(|i| 4.0 + i as f64 * 0.5).collect();
-        let z: Vec<f64> = r
-            .iter()
-            .map(|&v| if v > 8.0 { 0.15 } else { 0.0 })
-            .collect();
-        let init: Vec<bool> = r.iter().map(|&v| v < 6.0).collect();
+        let (r, z, init) = step_profile();
         let mut out = [0.0; 1];
         let s = IgprSettings {
             theta: Theta::new(0.1, 10.0, 0.3),
