@@ -30,6 +30,7 @@ KEYS = [
     "preprocess_version",
     "branches",
     "run_id",
+    "decision_threshold",
 ]
 SHAPES = {"image": [1, 225, 225], "leddar": [16]}
 

@@ -20,6 +20,7 @@ val_fraction = 0.5
 
 [train]
 epochs = 1
+min_steps = 0
 batch_size = 8
 lr = 0.003
 threads = 2

@@ -9,5 +9,6 @@ mod eval_cli;
 mod igpr_cli;
 mod infer_cli;
 mod lidar_cli;
+mod operating_cli;
 mod sim_cli;
 mod train_cli;

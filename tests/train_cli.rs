@@ -285,7 +285,7 @@ fn a_weight_average_is_validated_kept_and_resumed() {
     let d = data.display().to_string();
     let cfg = TINY
         .replace("epochs = 3", "epochs = 4")
-        .replace("seed = 7", "seed = 7\nema_decay = 0.9\nema_tau = 3.0");
+        .replace("ema_decay = 0.0", "ema_decay = 0.9\nema_tau = 3.0");
     let runs = check_resume(tmp.path(), &d, &cfg, "ema");
     // `last` holds the average (evaluated, exported) and the optimizer's weights apart.
     let last = runs.join("emafull/weights/last.ckpt");

@@ -9,13 +9,19 @@ use std::process::{Command, Output};
 pub const TINY: &str = r#"
 [model]
 conv_channels = [4, 4, 4, 4, 4]
+batchnorm = false
 ann_widths = [8, 8]
 head_widths = [16]
 
 [train]
 epochs = 3
+min_steps = 0
 batch_size = 8
 lr = 0.003
+schedule = "constant"
+min_lr = 0.0
+grad_clip = 0.0
+ema_decay = 0.0
 threads = 2
 seed = 7
 "#;

@@ -82,8 +82,9 @@ pub(crate) struct Validated {
 }
 
 impl Validated {
-    /// The `--json` document: the report's keys, `"selection"`, and `"policy"` when a policy
-    /// was evaluated.
+    /// The `--json` document: the report's keys, `"selection"`, `"threshold"`,
+    /// `"calibration"`, `"operating_point"` when `--target-recall` chose the threshold, and
+    /// `"policy"` when a policy was evaluated.
     pub(crate) fn to_json(&self) -> String {
         let mut v = serde_json::to_value(&self.eval.report).unwrap_or_default();
         if let Some(obj) = v.as_object_mut() {
@@ -91,6 +92,17 @@ impl Validated {
                 "selection".into(),
                 serde_json::to_value(&self.selection).unwrap_or_default(),
             );
+            obj.insert("threshold".into(), self.eval.threshold.into());
+            obj.insert(
+                "calibration".into(),
+                serde_json::to_value(&self.eval.calibration).unwrap_or_default(),
+            );
+            if let Some(op) = &self.eval.operating_point {
+                obj.insert(
+                    "operating_point".into(),
+                    serde_json::to_value(op).unwrap_or_default(),
+                );
+            }
             if let Some(p) = &self.eval.policy {
                 obj.insert("policy".into(), serde_json::to_value(p).unwrap_or_default());
             }
@@ -98,11 +110,19 @@ impl Validated {
         serde_json::to_string_pretty(&v).unwrap_or_default()
     }
 
-    /// The terminal summary: which frames, report, then policy.
+    /// The terminal summary: which frames, the decision threshold, report, calibration,
+    /// operating point, then policy.
     pub(crate) fn to_text(&self) -> String {
         let mut s = self.selection.to_text();
         s.push('\n');
+        s.push_str(&format!("decision threshold {:.4}\n", self.eval.threshold));
         s.push_str(&self.eval.report.to_text());
+        s.push_str(&self.eval.calibration.to_text());
+        s.push('\n');
+        if let Some(op) = &self.eval.operating_point {
+            s.push_str(&op.to_text());
+            s.push('\n');
+        }
         if let Some(p) = &self.eval.policy {
             s.push_str(&p.to_text());
         }
@@ -185,7 +205,8 @@ fn write_report(path: &Path, text: &str) -> anyhow::Result<()> {
     Ok(curb_data::write::write_atomic(path, text.as_bytes())?)
 }
 
-/// Write `confusion_matrix.png` and `val_errors.png` into `dir`; returns the files written.
+/// Write `confusion_matrix.png`, `val_errors.png`, `pr_curve.png` and `reliability.png` into
+/// `dir`; returns the files written.
 /// A build without plots (the device build) writes nothing.
 pub(crate) fn write_plots(eval: &Evaluation, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     #[cfg(feature = "train")]
@@ -196,7 +217,9 @@ pub(crate) fn write_plots(eval: &Evaluation, dir: &Path) -> anyhow::Result<Vec<P
         plots::plot_confusion(&cm, &eval.report)?;
         let errs = dir.join("val_errors.png");
         plots::plot_errors(&errs, &eval.errors)?;
-        Ok(vec![cm, errs])
+        let (pr, rel) = (dir.join("pr_curve.png"), dir.join("reliability.png"));
+        plots::plot_operating(&pr, &rel, eval)?;
+        Ok(vec![cm, errs, pr, rel])
     }
     #[cfg(not(feature = "train"))]
     {

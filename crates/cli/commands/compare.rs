@@ -92,6 +92,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     }
     if let Some(e) = args.epochs {
         cfg.train.epochs = e;
+        cfg.train.min_steps = 0;
         cfg.curriculum.clear();
     }
     if let Some(s) = args.seed {
@@ -117,6 +118,9 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     );
     for w in &data.warnings {
         eprintln!("warning: {w}");
+    }
+    if let Some(note) = cfg.scale_to(data.train.len()) {
+        eprintln!("note: {note}");
     }
     let mut table = curb_report::ComparisonTable::default();
     for b in Branches::ALL {

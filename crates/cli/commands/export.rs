@@ -12,23 +12,33 @@ pub(crate) struct Args {
     /// Output file; default `best.onnx` (the weights' stem) in the run directory.
     #[arg(long)]
     pub(crate) out: Option<PathBuf>,
+    /// Decision threshold on p(positive) to record in the model (default: the checkpoint's, 0.5
+    /// unless its run chose one for a target recall), e.g. the one `val --target-recall` chose.
+    #[arg(long)]
+    pub(crate) threshold: Option<f64>,
 }
 
 /// Run the command.
 pub(crate) fn run(args: Args) -> anyhow::Result<()> {
-    let trained = curb_model::Trained::load(&args.weights).map_err(|e| {
+    let mut trained = curb_model::Trained::load(&args.weights).map_err(|e| {
         if e.is_bad_input() {
             bad_input(e)
         } else {
             anyhow::Error::new(e)
         }
     })?;
+    if let Some(t) = args.threshold {
+        curb_data::contract::check_threshold(t)
+            .map_err(|m| bad_input(anyhow::anyhow!("--threshold: {m}")))?;
+        trained.header.decision_threshold = t;
+    }
     let out = args.out.unwrap_or_else(|| default_out(&trained.path));
     let ex = curb_model::export::export_trained(&trained, &out, env!("CARGO_PKG_VERSION"))?;
     outln!(
-        "exported {} ({} model, {} bytes) to {} (+ {})",
+        "exported {} ({} model, decision threshold {}, {} bytes) to {} (+ {})",
         trained.path.display(),
         ex.meta.branches,
+        ex.meta.decision_threshold,
         ex.bytes.len(),
         out.display(),
         curb_model::export::sidecar_path(&out).display()

@@ -33,6 +33,10 @@ pub(crate) struct Args {
     /// tract worker threads.
     #[arg(long, default_value_t = 1)]
     pub(crate) threads: usize,
+    /// Decide at this threshold on p(positive) instead of the model's own (its
+    /// `decision_threshold` metadata).
+    #[arg(long)]
+    pub(crate) threshold: Option<f64>,
     /// Also write the preprocessed inputs and tract's logits of every frame to this JSON file
     /// (`{"batch", "image", "leddar", "logits"}`, flat row-major), for ci/onnx_check.py.
     #[arg(long)]
@@ -117,12 +121,13 @@ fn frame(
     timestamp_ms: Option<i64>,
     logits: [f32; 2],
     latency_ms: f64,
+    threshold: f64,
 ) -> Frame {
     Frame {
         image,
         session,
         timestamp_ms,
-        class: curb_data::contract::decide(logits).as_str(),
+        class: curb_data::contract::decide(logits, threshold).as_str(),
         p_positive: curb_data::contract::p_positive(logits),
         logits,
         latency_ms,
@@ -223,6 +228,11 @@ fn indent(text: &str, pad: &str) -> String {
         .join("\n")
 }
 
+/// The decision threshold: `--threshold`, else the model's.
+fn threshold(model: &OnnxModel, args: &Args) -> f64 {
+    args.threshold.unwrap_or(model.meta().decision_threshold)
+}
+
 fn single(model: &mut OnnxModel, args: &Args, dump: &mut Dump) -> anyhow::Result<Frame> {
     let b = model.branches();
     let image = match (&args.image, b.uses_camera()) {
@@ -256,7 +266,7 @@ fn single(model: &mut OnnxModel, args: &Args, dump: &mut Dump) -> anyhow::Result
         .as_deref()
         .filter(|_| b.uses_camera())
         .map(|p| p.display().to_string());
-    Ok(frame(shown, None, None, logits, ms))
+    Ok(frame(shown, None, None, logits, ms, threshold(model, args)))
 }
 
 /// Every frame of a dataset through the evaluation path, one frame per tract run, printed as it
@@ -266,6 +276,7 @@ fn dataset(
     dir: &Path,
     dump: Option<&mut Dump>,
     printer: &mut Printer,
+    threshold: f64,
 ) -> anyhow::Result<()> {
     let ds = Dataset::open(dir)?;
     let b = model.branches();
@@ -298,6 +309,7 @@ fn dataset(
                 s.timestamp_ms,
                 p.logits.unwrap_or([0.0, 0.0]),
                 ms,
+                threshold,
             );
             if let Err(e) = printer.frame(&f) {
                 let msg = e.to_string();
@@ -310,6 +322,7 @@ fn dataset(
     let opts = EvalOptions {
         batch_size: 1,
         worst_errors: 0,
+        threshold: Some(threshold),
         ..EvalOptions::default()
     };
     let res = eval::run(
@@ -339,10 +352,17 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
         },
     )
     .map_err(bad_input)?;
+    if let Some(t) = args.threshold {
+        curb_data::contract::check_threshold(t)
+            .map_err(|m| bad_input(anyhow::anyhow!("--threshold: {m}")))?;
+    }
     let mut dump = args.dump.as_ref().map(|_| Dump::default());
     let mut printer = Printer::new(args.json.as_deref());
     match &args.data {
-        Some(dir) => dataset(&mut model, dir, dump.as_mut(), &mut printer)?,
+        Some(dir) => {
+            let t = threshold(&model, &args);
+            dataset(&mut model, dir, dump.as_mut(), &mut printer, t)?
+        }
         None => {
             if args.image.is_none() && args.leddar.is_none() {
                 return Err(bad_input(anyhow::anyhow!(
@@ -378,6 +398,7 @@ mod tests {
                     Some(i),
                     [0.1, i as f32],
                     1.5,
+                    0.5,
                 )
             })
             .collect();

@@ -20,9 +20,17 @@ pub(crate) struct Args {
     /// Walker-dataset v1 directory (default: the config's `data.dir`, else the simulated default).
     #[arg(long)]
     pub(crate) data: Option<PathBuf>,
-    /// Epochs (overrides `train.epochs`).
+    /// Epochs (overrides `train.epochs`, and turns `train.min_steps` off: the count is yours).
     #[arg(long)]
     pub(crate) epochs: Option<usize>,
+    /// Start from these weights and fine-tune (overrides `train.weights`): a checkpoint such as
+    /// a simulation-pretrained `runs/train/pretrain/weights/best`, or a run directory.
+    #[arg(long)]
+    pub(crate) weights: Option<PathBuf>,
+    /// Choose the decision threshold on the val split that reaches this positive recall
+    /// (overrides `train.target_recall`); it goes into the checkpoint and the export.
+    #[arg(long, value_name = "RECALL")]
+    pub(crate) target_recall: Option<f64>,
     /// Batch size (overrides `train.batch_size`).
     #[arg(long)]
     pub(crate) batch_size: Option<usize>,
@@ -64,8 +72,15 @@ fn apply_overrides(cfg: &mut TrainConfig, args: &Args) {
     if let Some(d) = &args.data {
         cfg.data.dir = d.display().to_string();
     }
+    if let Some(w) = &args.weights {
+        cfg.train.weights = w.display().to_string();
+    }
+    if let Some(r) = args.target_recall {
+        cfg.train.target_recall = Some(r);
+    }
     if let Some(e) = args.epochs {
         cfg.train.epochs = e;
+        cfg.train.min_steps = 0;
         // A curriculum's last stage absorbs a changed epoch count.
         let others: usize = cfg.curriculum.iter().rev().skip(1).map(|s| s.epochs).sum();
         if let Some(last) = cfg.curriculum.last_mut() {
@@ -137,6 +152,10 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     for w in &data.warnings {
         eprintln!("warning: {w}");
     }
+    let mut cfg = cfg;
+    if let Some(note) = cfg.scale_to(data.train.len()) {
+        eprintln!("note: {note}");
+    }
     let mut obs = CliObserver::new("");
     let outcome = curb_model::train::train(&cfg, &mut data, &run_dir, args.resume, &mut obs)
         .map_err(model_err)?;
@@ -151,10 +170,36 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
                 .map_or(f64::NAN, |row| row.val_loss)
         )?;
         out!("{}", r.to_text())?;
+        if let Some(m) = read_operating(&run_dir) {
+            outln!("{m}")?;
+        }
     }
     if !args.no_export {
         export_best(&run_dir);
     }
     outln!("results in {}", run_dir.display())?;
     Ok(())
+}
+
+/// The decision threshold of the run's best checkpoint and the calibration of its val
+/// probabilities, as `metrics.json` records them, with the operating point when
+/// `train.target_recall` chose the threshold.
+fn read_operating(run_dir: &std::path::Path) -> Option<String> {
+    let text = std::fs::read_to_string(run_dir.join("metrics.json")).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let t = v.get("threshold")?.as_f64()?;
+    let mut s = format!("decision threshold {t:.4}");
+    if let Some(c) = v
+        .get("calibration")
+        .and_then(|c| serde_json::from_value::<curb_report::Calibration>(c.clone()).ok())
+    {
+        s.push_str(&format!("; {}", c.to_text()));
+    }
+    if let Some(o) = v
+        .get("operating_point")
+        .and_then(|o| serde_json::from_value::<curb_report::OperatingPoint>(o.clone()).ok())
+    {
+        s.push_str(&format!("\n{}", o.to_text()));
+    }
+    Some(s)
 }

@@ -41,12 +41,22 @@ pub(crate) struct Args {
     /// tract worker threads (ONNX models).
     #[arg(long, default_value_t = 1)]
     pub(crate) threads: usize,
-    /// Write confusion_matrix.png and val_errors.png into this directory.
+    /// Write confusion_matrix.png, val_errors.png, pr_curve.png and reliability.png into this
+    /// directory.
     #[arg(long)]
     pub(crate) out: Option<PathBuf>,
     /// Frame period for walking time when timestamps are missing, milliseconds.
     #[arg(long, default_value_t = 100.0)]
     pub(crate) frame_period_ms: f64,
+    /// Decide at this threshold on p(positive) instead of the model's own (0.5 unless its run
+    /// chose one for a target recall).
+    #[arg(long, conflicts_with = "target_recall")]
+    pub(crate) threshold: Option<f64>,
+    /// Choose the threshold on the evaluated frames that reaches this positive recall, report
+    /// the precision it costs and its 95 % margin, and decide at it (apply it to a model with
+    /// `curbfuse export --threshold T`).
+    #[arg(long, value_name = "RECALL")]
+    pub(crate) target_recall: Option<f64>,
 }
 
 /// Run the command.
@@ -57,6 +67,17 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
             "--batch-size must be at least 1"
         )));
     }
+    if let Some(t) = args.threshold {
+        curb_data::contract::check_threshold(t)
+            .map_err(|m| bad_input(anyhow::anyhow!("--threshold: {m}")))?;
+    }
+    if let Some(r) = args.target_recall
+        && !(r > 0.0 && r <= 1.0)
+    {
+        return Err(bad_input(anyhow::anyhow!(
+            "--target-recall must be in (0, 1], got {r}"
+        )));
+    }
     let mut model = eval::open_model(&args.model, args.threads.max(1))?;
     let opts = ValOptions {
         split: args.split,
@@ -65,6 +86,8 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
             batch_size: args.batch_size,
             policy,
             frame_period_ms: args.frame_period_ms,
+            threshold: args.threshold,
+            target_recall: args.target_recall,
             ..EvalOptions::default()
         },
     };

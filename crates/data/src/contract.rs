@@ -15,8 +15,17 @@ use crate::pairing::PairingMode;
 use crate::preprocess::{ImagePreprocess, LeddarPreprocess, Preprocess};
 use crate::spec::Label;
 
-/// Version of the model I/O contract this crate reads and the exporter writes.
-pub const MODEL_IO_VERSION: u32 = 1;
+/// Version of the model I/O contract the exporter writes (version 2 added
+/// [`THRESHOLD_KEY`]). Readers also accept version 1, whose decision threshold is
+/// [`DEFAULT_THRESHOLD`].
+pub const MODEL_IO_VERSION: u32 = 2;
+
+/// Every `model_io_version` this crate reads.
+pub const READABLE_VERSIONS: [u32; 2] = [1, 2];
+
+/// The decision threshold on p(positive) when a model records none: positive when the positive
+/// logit is strictly the larger.
+pub const DEFAULT_THRESHOLD: f64 = 0.5;
 
 /// Graph input name of the camera tensor, f32 `[N, 1, 225, 225]`.
 pub const IMAGE_INPUT: &str = "image";
@@ -29,7 +38,7 @@ pub const BATCH_DIM: &str = "batch";
 
 /// Metadata keys every export carries, in the order they are written (an export with a
 /// [`RunSplit`] adds [`SPLIT_KEY`] after them).
-pub const KEYS: [&str; 9] = [
+pub const KEYS: [&str; 10] = [
     "curbfuse_version",
     "dataset_spec_version",
     "model_io_version",
@@ -39,18 +48,40 @@ pub const KEYS: [&str; 9] = [
     "preprocess_version",
     "branches",
     "run_id",
+    THRESHOLD_KEY,
 ];
+
+/// Metadata key of the decision threshold on p(positive) (model I/O version 2 on).
+pub const THRESHOLD_KEY: &str = "decision_threshold";
 
 /// Optional metadata key: the run's pairing and split settings and dataset identity, as JSON.
 pub const SPLIT_KEY: &str = "run_split";
 
-/// The class a model decides from its logits `[negative, positive]`: positive when its logit is
-/// strictly larger (ties are negative, so a model that cannot tell never warns by accident).
-pub fn decide(logits: [f32; 2]) -> Label {
-    if logits[1] > logits[0] {
+/// The class a model decides from its logits `[negative, positive]` at `threshold` on
+/// p(positive): positive when p(positive) > `threshold`, compared exactly as the logit margin
+/// `logits[1] − logits[0] > ln(t / (1 − t))` in f64 (so at the default 0.5: positive when its
+/// logit is strictly larger; ties are negative, and a model that cannot tell never warns by
+/// accident).
+pub fn decide(logits: [f32; 2], threshold: f64) -> Label {
+    let margin = f64::from(logits[1]) - f64::from(logits[0]);
+    if margin > logit(threshold) {
         Label::Positive
     } else {
         Label::Negative
+    }
+}
+
+/// The log-odds `ln(p / (1 − p))` of a probability (0 at 0.5, ±∞ at 1 and 0).
+pub fn logit(p: f64) -> f64 {
+    if p == 0.5 { 0.0 } else { (p / (1.0 - p)).ln() }
+}
+
+/// Check a decision threshold: finite and strictly inside (0, 1).
+pub fn check_threshold(t: f64) -> std::result::Result<(), String> {
+    if t.is_finite() && t > 0.0 && t < 1.0 {
+        Ok(())
+    } else {
+        Err(format!("decision threshold must be in (0, 1), got {t}"))
     }
 }
 
@@ -182,6 +213,13 @@ pub struct ModelMeta {
     /// carry them; evaluation then falls back to the dataset's defaults and says so).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub run_split: Option<RunSplit>,
+    /// The decision threshold on p(positive) (the model's operating point; see [`decide`]).
+    #[serde(default = "default_threshold")]
+    pub decision_threshold: f64,
+}
+
+fn default_threshold() -> f64 {
+    DEFAULT_THRESHOLD
 }
 
 impl ModelMeta {
@@ -203,7 +241,14 @@ impl ModelMeta {
             branches,
             run_id: run_id.to_string(),
             run_split: None,
+            decision_threshold: DEFAULT_THRESHOLD,
         }
+    }
+
+    /// The same metadata with another decision threshold (checked by the reader, not here).
+    pub fn with_threshold(mut self, threshold: f64) -> Self {
+        self.decision_threshold = threshold;
+        self
     }
 
     /// The same metadata with the run's split settings.
@@ -234,6 +279,7 @@ impl ModelMeta {
             self.preprocess_version.to_string(),
             self.branches.as_str().to_string(),
             self.run_id.clone(),
+            self.decision_threshold.to_string(),
         ];
         let mut props: Vec<(String, String)> =
             KEYS.iter().map(|k| k.to_string()).zip(values).collect();
@@ -277,15 +323,28 @@ impl ModelMeta {
         }
 
         let model_io_version = int("model_io_version")?;
-        if model_io_version != MODEL_IO_VERSION {
+        if !READABLE_VERSIONS.contains(&model_io_version) {
             return Err(err(
                 "model_io_version",
                 format!(
                     "version {model_io_version} is not understood by this curbfuse (it reads \
-                     version {MODEL_IO_VERSION}); use a matching curbfuse or re-export the model"
+                     versions {READABLE_VERSIONS:?}); use a matching curbfuse or re-export the \
+                     model"
                 ),
             ));
         }
+        // Version 1 has no threshold key: its rule is the default threshold.
+        let decision_threshold = if model_io_version >= 2 {
+            let v = get(THRESHOLD_KEY)?;
+            let t: f64 = v
+                .trim()
+                .parse()
+                .map_err(|_| err(THRESHOLD_KEY, format!("expected a number, got `{v}`")))?;
+            check_threshold(t).map_err(|m| err(THRESHOLD_KEY, m))?;
+            t
+        } else {
+            DEFAULT_THRESHOLD
+        };
         let preprocess_version = int("preprocess_version")?;
         if preprocess_version != crate::preprocess::PREPROCESS_VERSION {
             return Err(err(
@@ -335,6 +394,7 @@ impl ModelMeta {
                 .get(SPLIT_KEY)
                 .map(|v| json(v, SPLIT_KEY, &err))
                 .transpose()?,
+            decision_threshold,
         })
     }
 
@@ -383,9 +443,20 @@ mod tests {
 
     #[test]
     fn decision_rule_and_probability() {
-        assert_eq!(decide([0.0, 0.1]), Label::Positive);
-        assert_eq!(decide([0.1, 0.0]), Label::Negative);
-        assert_eq!(decide([0.5, 0.5]), Label::Negative);
+        let t = DEFAULT_THRESHOLD;
+        assert_eq!(decide([0.0, 0.1], t), Label::Positive);
+        assert_eq!(decide([0.1, 0.0], t), Label::Negative);
+        assert_eq!(decide([0.5, 0.5], t), Label::Negative);
+        // The smallest positive margin is positive at 0.5, although its f32 probability rounds
+        // to exactly 0.5.
+        assert_eq!(p_positive([0.0, 1e-8]), 0.5);
+        assert_eq!(decide([0.0, 1e-8], t), Label::Positive);
+        // Other thresholds compare the margin with the threshold's log-odds.
+        assert_eq!(decide([0.0, 1.0], 0.75), Label::Negative); // p = 0.731
+        assert_eq!(decide([0.0, 1.2], 0.75), Label::Positive); // p = 0.769
+        assert_eq!(decide([0.0, -1.0], 0.2), Label::Positive); // p = 0.269
+        assert!(check_threshold(0.0).is_err() && check_threshold(1.0).is_err());
+        assert!(check_threshold(f64::NAN).is_err() && check_threshold(0.3).is_ok());
         assert!((p_positive([0.0, 0.0]) - 0.5).abs() < 1e-7);
         assert!(p_positive([-1000.0, 1000.0]) > 0.999);
         assert!(p_positive([1000.0, -1000.0]).is_finite());
@@ -414,6 +485,24 @@ mod tests {
             e.as_deref().is_some_and(|e| e.contains("version 7")),
             "{e:?}"
         );
+
+        // Version 1 models carry no threshold and decide at the default.
+        let mut p = props(&m.clone().with_threshold(0.2));
+        p.remove(THRESHOLD_KEY);
+        assert!(ModelMeta::from_props(&p, Path::new("m.onnx")).is_err());
+        p.insert("model_io_version".into(), "1".into());
+        let v1 = ModelMeta::from_props(&p, Path::new("m.onnx")).unwrap();
+        assert_eq!(v1.decision_threshold, DEFAULT_THRESHOLD);
+        let mut p = props(&m.clone().with_threshold(0.2));
+        assert_eq!(
+            ModelMeta::from_props(&p, Path::new("m.onnx"))
+                .unwrap()
+                .decision_threshold,
+            0.2
+        );
+        p.insert(THRESHOLD_KEY.into(), "1.5".into());
+        let e = ModelMeta::from_props(&p, Path::new("m.onnx")).unwrap_err();
+        assert!(e.to_string().contains(THRESHOLD_KEY), "{e}");
 
         let mut p = props(&m);
         p.insert(

@@ -435,4 +435,7 @@ impl curb_report::LogitsSource for OnnxModel {
     fn runtime(&self) -> &'static str {
         "tract"
     }
+    fn threshold(&self) -> f64 {
+        self.meta().decision_threshold
+    }
 }

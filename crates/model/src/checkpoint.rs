@@ -61,8 +61,16 @@ pub struct Header {
     /// older versions): what `val` needs to evaluate the run's own val frames.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub run_split: Option<curb_data::RunSplit>,
+    /// The model's decision threshold on p(positive) (0.5 in checkpoints that record none):
+    /// chosen on the run's val split for `train.target_recall`, carried into the export.
+    #[serde(default = "default_threshold")]
+    pub decision_threshold: f64,
     /// Section names and byte lengths, in file order.
     pub sections: Vec<(String, u64)>,
+}
+
+fn default_threshold() -> f64 {
+    curb_data::contract::DEFAULT_THRESHOLD
 }
 
 /// A checkpoint in memory: header plus raw sections.
@@ -248,6 +256,7 @@ pub(crate) mod tests {
             run_id: "t".into(),
             progress: Progress::default(),
             run_split: None,
+            decision_threshold: 0.5,
             sections: vec![],
         }
     }

@@ -1,31 +1,41 @@
 //! The training config (`configs/*.toml`): serde with defaults and unknown keys refused, then
 //! range checks that name the key, then conversion into burn configs.
 //!
+//! | `data.dir` | "" | walker-dataset v1 directory; empty = the built-in simulated default | |
+//! The defaults are the recommended recipe (`configs/default.toml` states none of its own):
+//! FusionNet with BatchNorm, AdamW with a cosine schedule, a moving average of the weights,
+//! camera augmentation, and at least `train.min_steps` optimizer steps whatever the dataset's
+//! size. The other shipped configs say only what differs.
+//!
 //! | Key | Default | Purpose | Range |
 //! |---|---|---|---|
-//! | `data.dir` | "" | walker-dataset v1 directory; empty = the built-in simulated default | |
-//! | `data.frames` | 2000 | frames of the simulated default | 20..=1000000 |
+//! | `data.frames` | 40000 | frames of the simulated default | 20..=1000000 |
 //! | `data.sim_seed` | 0 | seed of the simulated default | |
-//! | `data.sim_frame_interval_ms` | 100 | time between the simulated default's frames: 100 keeps every frame of a 10 Hz walk, 500 every fifth (more scenes per frame) | 1..=10000 |
+//! | `data.sim_frame_interval_ms` | 500 | time between the simulated default's frames: 100 keeps every frame of a 10 Hz walk, 500 every fifth (more scenes per frame) | 1..=10000 |
 //! | `data.pairing` | auto | `auto`, `synchronized`, `by-label`, `camera-only`, `leddar-only` | |
 //! | `data.tolerance_ms` | 50 | synchronized pairing tolerance, ms | 0..=10000 |
 //! | `data.val_fraction` | 0.3 | share of sessions (frames) in val when no `split` column | 0.01..=0.9 |
-//! | `model.*` | see [`crate::model::FusionNetConfig`] | architecture | |
-//! | `train.epochs` | 10 | epochs | 1..=10000 |
+//! | `model.*` | see [`crate::model::FusionNetConfig`], with `batchnorm = true` | architecture | |
+//! | `train.epochs` | 20 | epochs (at least; see `min_steps`) | 1..=10000 |
+//! | `train.min_steps` | 6000 | more epochs when `epochs` would give fewer optimizer steps (small datasets); 0 = off | 0..=10000000 |
 //! | `train.batch_size` | 32 | frames per step | 1..=4096 |
 //! | `train.lr` | 1e-3 | peak learning rate (AdamW) | (0, 1] |
 //! | `train.weight_decay` | 1e-4 | decoupled weight decay | [0, 1) |
-//! | `train.schedule` | constant | `constant`, `cosine` (to `min_lr`), `step` | |
-//! | `train.min_lr` | 0 | cosine floor | [0, lr] |
+//! | `train.schedule` | cosine | `constant`, `cosine` (to `min_lr`), `step` | |
+//! | `train.min_lr` | 2e-5 | cosine floor | [0, lr] |
+//! | `train.warmup_steps` | 0 | linear learning-rate warm-up, optimizer steps (fine-tuning) | 0..=1000000 |
 //! | `train.step_epochs` | 5 | step schedule: epochs between decays | ≥ 1 |
 //! | `train.gamma` | 0.1 | step schedule: decay factor | (0, 1] |
-//! | `train.grad_clip` | 0 | clip the gradient norm to this; 0 = off | ≥ 0 |
+//! | `train.grad_clip` | 5 | clip the gradient norm to this; 0 = off | ≥ 0 |
 //! | `train.patience` | 0 | stop after this many epochs without val-loss gain; 0 = off | |
-//! | `train.ema_decay` | 0 | validate, keep and export a moving average of the weights (see [`crate::ema`]); 0 = off | [0, 1) |
+//! | `train.ema_decay` | 0.999 | validate, keep and export a moving average of the weights (see [`crate::ema`]); 0 = off | [0, 1) |
 //! | `train.ema_tau` | 2000 | the average's warm-up, optimizer steps | > 0 |
 //! | `train.seed` | 0 | weights, shuffling, pairing, augmentation | |
 //! | `train.threads` | 0 | CPU threads; 0 = all cores | 0..=256 |
 //! | `train.max_train_batches` | 0 | cap on steps per epoch (quick runs); 0 = all | |
+//! | `train.target_recall` | none | choose the decision threshold on the val split that reaches this positive recall; it goes into the checkpoint and the export | (0, 1] |
+//! | `train.weights` | "" | start from this checkpoint's weights (fine-tuning a pre-trained model); "" = fresh weights | |
+//! | `train.freeze` | [] | parts kept fixed while fine-tuning: `camera`, `leddar`, `head` | |
 //! | `preprocess.*` | see `curb_data::Preprocess` | image/Leddar normalization | |
 //! | `augment.*` | see `curb_data::AugmentConfig` (on: ±2° rotation, ±2 % shift, ±3 % zoom, no shear, ±20 % brightness/contrast, blur p 0.2) | camera augmentation of training batches | |
 //! | `[[curriculum]]` | none | stages: `name`, `epochs`, `include`/`exclude` tag filters | |
@@ -80,9 +90,9 @@ impl Default for DataSection {
     fn default() -> Self {
         DataSection {
             dir: String::new(),
-            frames: 2000,
+            frames: 40_000,
             sim_seed: 0,
-            sim_frame_interval_ms: 100,
+            sim_frame_interval_ms: 500,
             pairing: PairingChoice::Auto,
             tolerance_ms: 50,
             val_fraction: 0.3,
@@ -112,7 +122,8 @@ impl Default for ModelSection {
         ModelSection {
             branches: c.branches,
             conv_channels: c.conv_channels,
-            batchnorm: c.batchnorm,
+            // The recipe: BatchNorm (the burn config's own default stays the paper's net).
+            batchnorm: true,
             ann_widths: c.ann_widths,
             head_widths: c.head_widths,
         }
@@ -178,26 +189,54 @@ pub struct TrainSection {
     pub threads: usize,
     /// Cap on optimizer steps per epoch (0 = all batches).
     pub max_train_batches: usize,
+    /// Train more epochs when `epochs` would give fewer optimizer steps than this (0 = off).
+    pub min_steps: u64,
+    /// Linear learning-rate warm-up, optimizer steps (0 = off).
+    pub warmup_steps: u64,
+    /// Choose the decision threshold on the val split that reaches this positive recall.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub target_recall: Option<f64>,
+    /// Start from this checkpoint's weights ("" = fresh weights).
+    pub weights: String,
+    /// Parts of the network kept fixed: `camera`, `leddar`, `head`.
+    pub freeze: Vec<Part>,
+}
+
+/// A part of FusionNet that fine-tuning can keep fixed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Part {
+    /// The convolutions (and their BatchNorms).
+    Camera,
+    /// The Leddar branch's layers.
+    Leddar,
+    /// The fully connected head.
+    Head,
 }
 
 impl Default for TrainSection {
     fn default() -> Self {
         TrainSection {
-            epochs: 10,
+            epochs: 20,
             batch_size: 32,
             lr: 1e-3,
             weight_decay: 1e-4,
-            schedule: Schedule::Constant,
-            min_lr: 0.0,
+            schedule: Schedule::Cosine,
+            min_lr: 2e-5,
             step_epochs: 5,
             gamma: 0.1,
-            grad_clip: 0.0,
+            grad_clip: 5.0,
             patience: 0,
-            ema_decay: 0.0,
+            ema_decay: 0.999,
             ema_tau: 2000.0,
             seed: 0,
             threads: 0,
             max_train_batches: 0,
+            min_steps: 6000,
+            warmup_steps: 0,
+            target_recall: None,
+            weights: String::new(),
+            freeze: Vec::new(),
         }
     }
 }
@@ -393,6 +432,26 @@ impl TrainConfig {
                 format!("must be > 0 (optimizer steps), got {}", t.ema_tau),
             ));
         }
+        if t.min_steps > 10_000_000 {
+            return Err(cfg_err(
+                "train.min_steps",
+                format!("must be in 0..=10000000, got {}", t.min_steps),
+            ));
+        }
+        if t.warmup_steps > 1_000_000 {
+            return Err(cfg_err(
+                "train.warmup_steps",
+                format!("must be in 0..=1000000, got {}", t.warmup_steps),
+            ));
+        }
+        if let Some(r) = t.target_recall
+            && !(r > 0.0 && r <= 1.0)
+        {
+            return Err(cfg_err(
+                "train.target_recall",
+                format!("must be in (0, 1], got {r}"),
+            ));
+        }
         if t.threads > 256 {
             return Err(cfg_err(
                 "train.threads",
@@ -439,9 +498,43 @@ impl TrainConfig {
         None
     }
 
+    /// Scale `train.epochs` up so that a train split of `train_samples` samples gets at least
+    /// `train.min_steps` optimizer steps (not without a curriculum or a step cap, whose epochs
+    /// are the user's). Returns a note saying so when it changed the epochs.
+    pub fn scale_to(&mut self, train_samples: usize) -> Option<String> {
+        let t = &mut self.train;
+        if t.min_steps == 0 || !self.curriculum.is_empty() || t.max_train_batches > 0 {
+            return None;
+        }
+        let spe = train_samples.div_ceil(t.batch_size.max(1)).max(1) as u64;
+        let needed = t.min_steps.div_ceil(spe).min(10_000) as usize;
+        (needed > t.epochs).then(|| {
+            let note = format!(
+                "{} epochs of {spe} steps would be {} optimizer steps; training {needed} epochs \
+                 for train.min_steps = {}",
+                t.epochs,
+                spe * t.epochs as u64,
+                t.min_steps
+            );
+            t.epochs = needed;
+            note
+        })
+    }
+
     /// Learning rate at optimizer `step` (0-based) of `epoch` (0-based), given the steps per
-    /// epoch. Pure function of its inputs, so a resumed run follows the same curve.
+    /// epoch: the schedule, times the linear warm-up over the first `train.warmup_steps`. Pure
+    /// function of its inputs, so a resumed run follows the same curve.
     pub fn lr_at(&self, epoch: usize, step: u64, steps_per_epoch: u64) -> f64 {
+        let t = &self.train;
+        let warm = if t.warmup_steps > 0 {
+            ((step + 1) as f64 / t.warmup_steps as f64).min(1.0)
+        } else {
+            1.0
+        };
+        warm * self.schedule_lr(epoch, step, steps_per_epoch)
+    }
+
+    fn schedule_lr(&self, epoch: usize, step: u64, steps_per_epoch: u64) -> f64 {
         let t = &self.train;
         match t.schedule {
             Schedule::Constant => t.lr,
@@ -523,12 +616,7 @@ mod tests {
             }
         }
         assert!(seen >= 3, "default, quick and paper configs");
-        let d = TrainConfig::load(&dir.join("default.toml"));
-        assert_eq!(
-            d.ok().map(|c| c.augment),
-            Some(curb_data::AugmentConfig::default()),
-            "default.toml spells out the augmentation defaults"
-        );
+        assert!(TrainConfig::load(&dir.join("default.toml")).is_ok());
     }
 
     fn key_of(r: Result<TrainConfig>) -> String {
@@ -616,7 +704,9 @@ mod tests {
     fn schedules_follow_their_formulas() {
         let mut c = TrainConfig::default();
         c.train.lr = 1.0;
+        c.train.min_lr = 0.0;
         c.train.epochs = 4;
+        c.train.schedule = Schedule::Constant;
         assert_eq!(c.lr_at(3, 7, 2), 1.0);
         c.train.schedule = Schedule::Cosine;
         assert!((c.lr_at(0, 0, 2) - 1.0).abs() < 1e-12);
@@ -627,6 +717,55 @@ mod tests {
         c.train.gamma = 0.5;
         assert_eq!(c.lr_at(1, 0, 1), 1.0);
         assert_eq!(c.lr_at(2, 0, 1), 0.5);
+        // Warm-up: linear over the first steps, then the schedule.
+        c.train.warmup_steps = 4;
+        assert_eq!(c.lr_at(0, 0, 1), 0.25);
+        assert_eq!(c.lr_at(0, 1, 1), 0.5);
+        assert_eq!(c.lr_at(2, 9, 1), 0.5);
+    }
+
+    #[test]
+    fn small_datasets_get_the_minimum_steps() {
+        let mut c = TrainConfig::default();
+        // 1 120 train samples (a 1 600-frame dataset at 30 % val): 35 steps an epoch.
+        let note = c.scale_to(1120);
+        assert_eq!(c.train.epochs, 172, "{note:?}");
+        assert!(note.is_some_and(|n| n.contains("172 epochs")));
+        // The default dataset's 28 000 samples already give 17 500 steps in 20 epochs.
+        let mut c = TrainConfig::default();
+        assert_eq!(c.scale_to(28_000), None);
+        assert_eq!(c.train.epochs, 20);
+        // Scaling is idempotent (a resumed run resolves the same epochs).
+        let mut c = TrainConfig::default();
+        c.scale_to(1120);
+        assert_eq!(c.scale_to(1120), None);
+        // Off with min_steps = 0 or a step cap.
+        let mut c = TrainConfig::default();
+        c.train.min_steps = 0;
+        assert_eq!(c.scale_to(10), None);
+        let mut c = TrainConfig::default();
+        c.train.max_train_batches = 3;
+        assert_eq!(c.scale_to(10), None);
+    }
+
+    #[test]
+    fn the_defaults_are_the_shipped_recipe() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+        let d = TrainConfig::load(&dir.join("default.toml")).unwrap();
+        assert_eq!(d, TrainConfig::default());
+        let d = TrainConfig::default();
+        assert!(d.model.batchnorm && d.augment.enabled && d.train.ema_decay > 0.0);
+        assert_eq!(d.train.schedule, Schedule::Cosine);
+        let k = key_of(TrainConfig::from_toml_str(
+            "[train]\ntarget_recall = 1.5\n",
+            "f",
+        ));
+        assert!(k.starts_with("train.target_recall"), "{k}");
+        let k = key_of(TrainConfig::from_toml_str(
+            "[train]\nweights = \"w\"\nfreeze = [\"wheels\"]\n",
+            "f.toml",
+        ));
+        assert!(k.contains("train.freeze") && k.contains("wheels"), "{k}");
     }
 
     #[test]

@@ -130,7 +130,8 @@ pub fn export_trained(trained: &Trained, out: &Path, curbfuse_version: &str) -> 
         trained.branches(),
         &run_id,
     )
-    .with_run_split(trained.header.run_split.clone());
+    .with_run_split(trained.header.run_split.clone())
+    .with_threshold(trained.header.decision_threshold);
     let exported = export_onnx(&trained.model, &meta, &trained.device)?;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;

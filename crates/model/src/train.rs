@@ -279,6 +279,8 @@ pub struct ValSource<'a> {
     pub branches: Branches,
     /// The preprocessing it is trained with.
     pub preprocess: Preprocess,
+    /// The decision threshold on p(positive).
+    pub threshold: f64,
 }
 
 impl LogitsSource for ValSource<'_> {
@@ -296,24 +298,32 @@ impl LogitsSource for ValSource<'_> {
     fn runtime(&self) -> &'static str {
         "burn"
     }
+    fn threshold(&self) -> f64 {
+        self.threshold
+    }
 }
 
-/// Evaluate a validation-mode `model` on the samples `idx` of `data` (frames from its cache).
+/// Evaluate a validation-mode `model` on the samples `idx` of `data` (frames from its cache),
+/// deciding at the default threshold, or at the threshold that reaches `target_recall` on
+/// these frames.
 pub fn evaluate_prepared(
     model: &FusionNet,
     data: &Prepared,
     idx: &[usize],
     preprocess: Preprocess,
     device: &Device,
+    target_recall: Option<f64>,
 ) -> Result<Evaluation> {
     let mut src = ValSource {
         model,
         device,
         branches: model.branches(),
         preprocess,
+        threshold: curb_data::contract::DEFAULT_THRESHOLD,
     };
     let opts = EvalOptions {
         batch_size: VAL_CHUNK,
+        target_recall,
         ..EvalOptions::default()
     };
     Ok(eval::run(
@@ -409,7 +419,58 @@ fn resume_from(
     })
 }
 
-/// Start a new run in `paths`: its directory and `config.toml`, seeded fresh weights.
+/// The weights of the checkpoint at `path` (its `model` section: for a run with a weight average,
+/// the average) as the start of a fine-tuning run. Its architecture and preprocessing must be
+/// the config's, or the error names what differs.
+fn pretrained(
+    path: &Path,
+    cfg: &TrainConfig,
+    net_cfg: &crate::model::FusionNetConfig,
+    device: &Device,
+) -> Result<FusionNet> {
+    let file = checkpoint::resolve(path);
+    let ck = Checkpoint::read(&file)?;
+    let mismatch = |what: &str, theirs: String, ours: String| Error::Checkpoint {
+        path: file.clone(),
+        message: format!(
+            "train.weights: the checkpoint's {what} is {theirs}, the config's is {ours}; \
+             fine-tuning needs the same (set the config's [model] / [preprocess] to the \
+             checkpoint's)"
+        ),
+    };
+    if &ck.header.model != net_cfg {
+        return Err(mismatch(
+            "architecture",
+            ck.header.model.summary(),
+            net_cfg.summary(),
+        ));
+    }
+    if ck.header.preprocess != cfg.preprocess {
+        return Err(mismatch(
+            "preprocessing",
+            format!("{:?}", ck.header.preprocess),
+            format!("{:?}", cfg.preprocess),
+        ));
+    }
+    ck.load_model(&file, device)
+}
+
+/// Keep the parts named in `train.freeze` fixed: their parameters take no gradient, so the
+/// optimizer leaves them as they are (BatchNorm's running statistics still follow the new data).
+fn freeze(mut model: FusionNet, parts: &[crate::config::Part]) -> FusionNet {
+    use crate::config::Part;
+    for part in parts {
+        match part {
+            Part::Camera => model.camera = model.camera.map(|c| c.no_grad()),
+            Part::Leddar => model.leddar = model.leddar.map(|l| l.no_grad()),
+            Part::Head => model.head = model.head.into_iter().map(|l| l.no_grad()).collect(),
+        }
+    }
+    model
+}
+
+/// Start a new run in `paths`: its directory and `config.toml`, seeded fresh weights (or the
+/// pre-trained `train.weights`).
 fn start_fresh(
     cfg: &TrainConfig,
     cfg_text: &str,
@@ -422,7 +483,10 @@ fn start_fresh(
         .map_err(|e| Error::io(run_dir.join("weights"), e))?;
     curb_data::write::write_atomic(&paths.config(), cfg_text.as_bytes())?;
     device.seed(cfg.train.seed);
-    let model = net_cfg.init(device);
+    let model = match cfg.train.weights.as_str() {
+        "" => net_cfg.init(device),
+        w => pretrained(Path::new(w), cfg, net_cfg, device)?,
+    };
     let ema = (cfg.train.ema_decay > 0.0).then(|| model.valid());
     Ok(Start {
         model,
@@ -450,6 +514,30 @@ pub fn train(
     let device = plain.clone().autodiff();
     let net_cfg = cfg.model.to_burn();
     net_cfg.check()?;
+    if !cfg.train.freeze.is_empty() && cfg.train.weights.is_empty() {
+        return Err(Error::Config {
+            key: "train.freeze".into(),
+            message: "freezing needs pre-trained weights (train.weights or --weights)".into(),
+        });
+    }
+    {
+        use crate::config::Part;
+        let b = net_cfg.branches;
+        let trainable = [
+            (Part::Camera, b.uses_camera()),
+            (Part::Leddar, b.uses_leddar()),
+            (Part::Head, true),
+        ];
+        if !trainable
+            .iter()
+            .any(|(p, present)| *present && !cfg.train.freeze.contains(p))
+        {
+            return Err(Error::Config {
+                key: "train.freeze".into(),
+                message: format!("freezes every part of a {b} model: nothing would train"),
+            });
+        }
+    }
 
     let start = if resume {
         resume_from(cfg, &cfg_text, &paths, &device, &plain, obs)?
@@ -457,13 +545,33 @@ pub fn train(
         start_fresh(cfg, &cfg_text, &paths, &net_cfg, &device)?
     };
     let Start {
-        mut model,
+        model,
         ema,
         mut optim,
         mut progress,
         mut history,
     } = start;
     model.check_inputs(data.has_camera(), data.has_leddar())?;
+    let mut model = freeze(model, &cfg.train.freeze);
+    if !cfg.train.weights.is_empty() && progress.step == 0 {
+        obs.note(&format!(
+            "fine-tuning from {}{}",
+            cfg.train.weights,
+            if cfg.train.freeze.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    " with {} frozen",
+                    cfg.train
+                        .freeze
+                        .iter()
+                        .map(|p| format!("{p:?}").to_lowercase())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            }
+        ));
+    }
     let mut ema = ema.map(|m| Ema::new(m, cfg.train.ema_decay, cfg.train.ema_tau));
     if ema.is_some() {
         obs.note(&format!(
@@ -477,7 +585,7 @@ pub fn train(
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let run_split = data.run_split.clone();
-    let header = |progress: Progress| Header {
+    let header = |progress: Progress, decision_threshold: f64| Header {
         format: "curbfuse-checkpoint".into(),
         writer_version: env!("CARGO_PKG_VERSION").into(),
         model: net_cfg.clone(),
@@ -487,6 +595,7 @@ pub fn train(
         run_id: run_id.clone(),
         progress,
         run_split: Some(run_split.clone()),
+        decision_threshold,
         sections: vec![],
     };
 
@@ -554,7 +663,14 @@ pub fn train(
         let vm = ema
             .as_ref()
             .map_or_else(|| model.valid(), |e| e.model.clone());
-        let ev = evaluate_prepared(&vm, data, &data.val, cfg.preprocess, &plain)?;
+        let ev = evaluate_prepared(
+            &vm,
+            data,
+            &data.val,
+            cfg.preprocess,
+            &plain,
+            cfg.train.target_recall,
+        )?;
         let val_loss = ev.mean_cross_entropy();
         if !val_loss.is_finite() {
             return Err(Error::NonFinite {
@@ -599,7 +715,7 @@ pub fn train(
             serde_json::to_vec(&history).map_err(|e| Error::Internal(format!("history: {e}")))?;
         if improved {
             Checkpoint {
-                header: header(progress),
+                header: header(progress, ev.threshold),
                 sections: vec![("model".into(), model_bytes.clone())],
             }
             .write(&paths.best())?;
@@ -617,7 +733,7 @@ pub fn train(
         sections.push(("optimizer".into(), optim_bytes.to_vec()));
         sections.push(("history".into(), hist_bytes));
         Checkpoint {
-            header: header(progress),
+            header: header(progress, ev.threshold),
             sections,
         }
         .write(&paths.last())?;
@@ -688,17 +804,36 @@ pub fn write_results(run_dir: &Path, rows: &[EpochRow]) -> Result<()> {
     Ok(())
 }
 
-/// metrics.json (`{"epoch", …Report}`), confusion_matrix.png and val_errors.png of an epoch.
+/// metrics.json (`{"epoch", …Report, "threshold", "calibration", "operating_point"}`),
+/// confusion_matrix.png, val_errors.png, pr_curve.png and reliability.png of an epoch.
 pub fn write_best_artifacts(run_dir: &Path, ev: &Evaluation, epoch: usize) -> Result<()> {
     let mut v = serde_json::to_value(&ev.report)
         .map_err(|e| Error::Internal(format!("metrics.json: {e}")))?;
     if let Some(o) = v.as_object_mut() {
         o.insert("epoch".into(), serde_json::Value::from(epoch));
+        o.insert("threshold".into(), serde_json::Value::from(ev.threshold));
+        o.insert(
+            "calibration".into(),
+            serde_json::to_value(&ev.calibration)
+                .map_err(|e| Error::Internal(format!("metrics.json: {e}")))?,
+        );
+        if let Some(op) = &ev.operating_point {
+            o.insert(
+                "operating_point".into(),
+                serde_json::to_value(op)
+                    .map_err(|e| Error::Internal(format!("metrics.json: {e}")))?,
+            );
+        }
     }
     let text = serde_json::to_string_pretty(&v)
         .map_err(|e| Error::Internal(format!("metrics.json: {e}")))?;
     curb_data::write::write_atomic(&run_dir.join("metrics.json"), text.as_bytes())?;
     curb_report::plots::plot_confusion(&run_dir.join("confusion_matrix.png"), &ev.report)?;
     curb_report::plots::plot_errors(&run_dir.join("val_errors.png"), &ev.errors)?;
+    curb_report::plots::plot_operating(
+        &run_dir.join("pr_curve.png"),
+        &run_dir.join("reliability.png"),
+        ev,
+    )?;
     Ok(())
 }

@@ -157,4 +157,7 @@ impl curb_report::LogitsSource for Trained {
     fn runtime(&self) -> &'static str {
         "burn"
     }
+    fn threshold(&self) -> f64 {
+        self.header.decision_threshold
+    }
 }

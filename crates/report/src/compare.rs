@@ -98,6 +98,7 @@ mod tests {
             Label::Positive,
             [0.0, 1.0],
             "a".into(),
+            0.5,
         )];
         let mut t = ComparisonTable::default();
         t.push("fusion", evaluate(&preds));

@@ -14,6 +14,7 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 use crate::metrics::{Prediction, Report, evaluate};
+use crate::operating::{Calibration, OperatingPoint, calibration, choose_threshold, redecide};
 use crate::policy::{KOfN, PolicyReport, evaluate_policy};
 
 /// The error a [`LogitsSource`] returns (the runtime's own error type, boxed).
@@ -29,6 +30,9 @@ pub trait LogitsSource {
     fn logits(&mut self, batch: &Batch) -> std::result::Result<Vec<[f32; 2]>, SourceError>;
     /// A short name of the runtime (`tract`, `burn`), for messages.
     fn runtime(&self) -> &'static str;
+    /// The model's decision threshold on p(positive) (its operating point; 0.5 when it records
+    /// none).
+    fn threshold(&self) -> f64;
 }
 
 /// Which frames to evaluate.
@@ -194,6 +198,9 @@ pub fn choose(
     })
 }
 
+/// Reliability bins of every evaluation's calibration.
+pub const CALIBRATION_BINS: usize = 10;
+
 /// Options of [`run`].
 #[derive(Debug, Clone)]
 pub struct EvalOptions {
@@ -205,6 +212,11 @@ pub struct EvalOptions {
     pub frame_period_ms: f64,
     /// How many of the most confidently wrong frames to keep for the error grid.
     pub worst_errors: usize,
+    /// Decide at this threshold on p(positive) instead of the model's own.
+    pub threshold: Option<f64>,
+    /// Choose the threshold on these frames that reaches this positive recall
+    /// ([`crate::operating::choose_threshold`]) and decide at it.
+    pub target_recall: Option<f64>,
 }
 
 impl Default for EvalOptions {
@@ -214,6 +226,8 @@ impl Default for EvalOptions {
             policy: None,
             frame_period_ms: 100.0,
             worst_errors: 16,
+            threshold: None,
+            target_recall: None,
         }
     }
 }
@@ -240,6 +254,12 @@ pub struct Evaluation {
     pub policy: Option<PolicyReport>,
     /// The runtime that produced the logits.
     pub runtime: &'static str,
+    /// The decision threshold on p(positive) the predictions were made at.
+    pub threshold: f64,
+    /// The operating point chosen for [`EvalOptions::target_recall`].
+    pub operating_point: Option<OperatingPoint>,
+    /// Calibration of p(positive) over the evaluated frames.
+    pub calibration: Calibration,
     /// The most confidently wrong frames, worst first.
     pub errors: Vec<ErrorFrame>,
 }
@@ -275,9 +295,9 @@ pub fn sample_id(ds: &Dataset, s: &Sample) -> String {
     }
 }
 
-/// The prediction of one sample from its logits.
-pub fn predict_sample(ds: &Dataset, s: &Sample, logits: [f32; 2]) -> Prediction {
-    let mut p = Prediction::from_logits(s.label, logits, sample_id(ds, s));
+/// The prediction of one sample from its logits at the decision `threshold` on p(positive).
+pub fn predict_sample(ds: &Dataset, s: &Sample, logits: [f32; 2], threshold: f64) -> Prediction {
+    let mut p = Prediction::from_logits(s.label, logits, sample_id(ds, s), threshold);
     p.session = s.session.clone();
     p.timestamp_ms = s.timestamp_ms;
     p.tags = s.tags.clone();
@@ -302,8 +322,10 @@ pub type ObserverResult = std::result::Result<(), SourceError>;
 
 /// Evaluate `source` on the samples `indices` of `samples` (made from `ds`), in batches of
 /// `opts.batch_size`, reading camera frames from `cache` when given (else decoding them).
-/// `on_batch`, when given, sees every batch as it is done (so a caller can stream results); only
-/// the small per-frame predictions are kept, never the frames.
+/// `on_batch`, when given, sees every batch as it is done (so a caller can stream results),
+/// decided at the model's threshold (or [`EvalOptions::threshold`]); with
+/// [`EvalOptions::target_recall`] the final predictions are decided again at the threshold
+/// chosen over all frames. Only the small per-frame predictions are kept, never the frames.
 pub fn run(
     source: &mut dyn LogitsSource,
     ds: &Dataset,
@@ -319,12 +341,12 @@ pub fn run(
         leddar: branches.uses_leddar(),
     };
     let loader = Loader::new(ds, samples, cache, source.preprocess(), None, inputs, 0)?;
+    let threshold = opts.threshold.unwrap_or_else(|| source.threshold());
+    curb_data::contract::check_threshold(threshold).map_err(Error::Invalid)?;
     let bs = opts.batch_size.max(1);
     let mut predictions = Vec::with_capacity(indices.len());
-    // (wrongness, position in `indices`) of every error; frames are loaded for the worst only.
-    let mut wrong: Vec<(f32, usize)> = Vec::new();
     let mut batch = Batch::new();
-    for (c, chunk) in indices.chunks(bs).enumerate() {
+    for chunk in indices.chunks(bs) {
         loader.batch_into(chunk, 0, &mut batch)?;
         let t0 = Instant::now();
         let logits = source.logits(&batch).map_err(|cause| Error::Model {
@@ -339,13 +361,8 @@ pub fn run(
             });
         }
         let start = predictions.len();
-        for (k, (&i, l)) in chunk.iter().zip(logits).enumerate() {
-            let p = predict_sample(ds, &samples[i], l);
-            if p.predicted != p.truth {
-                let t = if p.truth == Label::Positive { 1.0 } else { 0.0 };
-                wrong.push(((t - p.p_positive).abs(), c * bs + k));
-            }
-            predictions.push(p);
+        for (&i, l) in chunk.iter().zip(logits) {
+            predictions.push(predict_sample(ds, &samples[i], l, threshold));
         }
         if let Some(f) = on_batch.as_deref_mut() {
             f(BatchDone {
@@ -357,6 +374,24 @@ pub fn run(
             .map_err(Error::Observer)?;
         }
     }
+    let (threshold, operating_point) = match opts.target_recall {
+        Some(r) => {
+            let op = choose_threshold(&predictions, r)?;
+            redecide(&mut predictions, op.threshold);
+            (op.threshold, Some(op))
+        }
+        None => (threshold, None),
+    };
+    // (wrongness, position in `indices`) of every error; frames are loaded for the worst only.
+    let mut wrong: Vec<(f32, usize)> = predictions
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| p.predicted != p.truth)
+        .map(|(k, p)| {
+            let t = if p.truth == Label::Positive { 1.0 } else { 0.0 };
+            ((t - p.p_positive).abs(), k)
+        })
+        .collect();
     wrong.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
     wrong.truncate(opts.worst_errors);
     let mut errors = Vec::with_capacity(wrong.len());
@@ -382,6 +417,7 @@ pub fn run(
         });
     }
     let report = evaluate(&predictions);
+    let calibration = calibration(&predictions, CALIBRATION_BINS);
     let policy = match opts.policy {
         Some(k) => Some(evaluate_policy(&predictions, k, opts.frame_period_ms)?),
         None => None,
@@ -391,6 +427,9 @@ pub fn run(
         report,
         policy,
         runtime: source.runtime(),
+        threshold,
+        operating_point,
+        calibration,
         errors,
     })
 }

@@ -26,12 +26,13 @@ pub struct Prediction {
 }
 
 impl Prediction {
-    /// A prediction from logits [negative, positive]: the contract's rule decides
-    /// ([`curb_data::contract::decide`]), softmax gives p_positive.
-    pub fn from_logits(truth: Label, logits: [f32; 2], id: String) -> Self {
+    /// A prediction from logits [negative, positive] at the decision `threshold` on
+    /// p(positive): the contract's rule decides ([`curb_data::contract::decide`]), softmax gives
+    /// p_positive.
+    pub fn from_logits(truth: Label, logits: [f32; 2], id: String, threshold: f64) -> Self {
         Prediction {
             truth,
-            predicted: curb_data::contract::decide(logits),
+            predicted: curb_data::contract::decide(logits, threshold),
             p_positive: curb_data::contract::p_positive(logits),
             logits: Some(logits),
             session: None,

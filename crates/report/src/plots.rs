@@ -1,11 +1,13 @@
 //! PNG plots: training curves (`results.png`), the confusion matrix (`confusion_matrix.png`,
 //! counts and row-normalized) and a grid of the worst misclassified frames with their Leddar
-//! profile (`val_errors.png`). Drawn with plotters into an RGB buffer, encoded by `image`.
+//! profile (`val_errors.png`), the precision–recall curve (`pr_curve.png`) and the reliability
+//! diagram (`reliability.png`). Drawn with plotters into an RGB buffer, encoded by `image`.
 use std::path::Path;
 
 use plotters::prelude::*;
 
 use crate::error::{Error, Result};
+use crate::eval::Evaluation;
 use crate::metrics::Report;
 
 fn plot_err(path: &Path, e: impl std::fmt::Display) -> Error {
@@ -244,6 +246,110 @@ pub fn plot_errors(path: &Path, frames: &[ErrorFrame]) -> Result<()> {
     save_rgb(path, w, h, buf)
 }
 
+/// Draw the precision–recall curve of an evaluation (its decision threshold marked) into
+/// `pr_path` and the reliability diagram of its probabilities (with the expected calibration
+/// error in the title) into `reliability_path`.
+pub fn plot_operating(pr_path: &Path, reliability_path: &Path, ev: &Evaluation) -> Result<()> {
+    curb_font::ensure_sans_serif();
+    let curve = crate::operating::pr_curve(&ev.predictions);
+    let at = {
+        let c = ev.report.class(curb_data::Label::Positive);
+        (c.recall.unwrap_or(0.0), c.precision.unwrap_or(0.0))
+    };
+    let (w, h) = (520u32, 440u32);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let path = pr_path;
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
+        let lo = curve
+            .iter()
+            .filter_map(|p| p.precision)
+            .fold(1.0f64, f64::min)
+            .min(at.1);
+        let y0 = (lo - 0.02).clamp(0.0, 0.98);
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!(
+                    "precision–recall (threshold {:.3}: recall {:.4}, precision {:.4})",
+                    ev.threshold, at.0, at.1
+                ),
+                ("sans-serif", 15),
+            )
+            .margin(10)
+            .x_label_area_size(36)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0f64..1.0, y0..1.0)
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc("recall (positive)")
+            .y_desc("precision (positive)")
+            .label_style(("sans-serif", 12))
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .draw_series(LineSeries::new(
+                curve
+                    .iter()
+                    .filter_map(|p| p.precision.map(|q| (p.recall, q))),
+                BLUE.stroke_width(2),
+            ))
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .draw_series(std::iter::once(Circle::new(at, 6, RED.filled())))
+            .map_err(|e| plot_err(path, e))?;
+        root.present().map_err(|e| plot_err(path, e))?;
+    }
+    save_rgb(pr_path, w, h, buf)?;
+
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let path = reliability_path;
+        let cal = &ev.calibration;
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!("reliability (expected calibration error {:.4})", cal.ece),
+                ("sans-serif", 15),
+            )
+            .margin(10)
+            .x_label_area_size(36)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0f64..1.0, 0.0f64..1.0)
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc("predicted p(positive)")
+            .y_desc("share of frames that are positive")
+            .label_style(("sans-serif", 12))
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .draw_series(LineSeries::new([(0.0, 0.0), (1.0, 1.0)], BLACK.mix(0.4)))
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .draw_series(cal.bins.iter().filter_map(|b| {
+                let r = b.positive_rate?;
+                Some(Rectangle::new(
+                    [(b.lo + 0.005, 0.0), (b.hi - 0.005, r)],
+                    BLUE.mix(0.5).filled(),
+                ))
+            }))
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .draw_series(cal.bins.iter().filter_map(|b| {
+                let m = b.mean_p?;
+                let r = b.positive_rate?;
+                Some(Circle::new((m, r), 4, RED.filled()))
+            }))
+            .map_err(|e| plot_err(path, e))?;
+        root.present().map_err(|e| plot_err(path, e))?;
+    }
+    save_rgb(reliability_path, w, h, buf)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -263,6 +369,7 @@ mod tests {
             Label::Positive,
             [1.0, 0.0],
             "x".into(),
+            0.5,
         )]);
         let p2 = dir.path().join("cm.png");
         plot_confusion(&p2, &r)?;
@@ -275,7 +382,29 @@ mod tests {
                 caption: "truth positive".into(),
             }],
         )?;
-        for p in [p1, p2, p3] {
+        let preds: Vec<Prediction> = (0..20)
+            .map(|i| {
+                let truth = if i % 2 == 0 {
+                    Label::Positive
+                } else {
+                    Label::Negative
+                };
+                Prediction::from_logits(truth, [0.0, i as f32 - 9.5], String::new(), 0.5)
+            })
+            .collect();
+        let ev = Evaluation {
+            report: evaluate(&preds),
+            calibration: crate::operating::calibration(&preds, 10),
+            predictions: preds,
+            policy: None,
+            runtime: "test",
+            threshold: 0.5,
+            operating_point: None,
+            errors: Vec::new(),
+        };
+        let (p4, p5) = (dir.path().join("pr.png"), dir.path().join("rel.png"));
+        plot_operating(&p4, &p5, &ev)?;
+        for p in [p1, p2, p3, p4, p5] {
             let img = image::open(&p)?;
             assert!(img.width() > 100 && img.height() > 100);
         }

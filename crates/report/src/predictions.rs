@@ -60,7 +60,7 @@ mod tests {
     use super::*;
 
     fn pred(truth: Label, logits: [f32; 2], id: &str, tags: &[(&str, &str)]) -> Prediction {
-        let mut p = Prediction::from_logits(truth, logits, id.into());
+        let mut p = Prediction::from_logits(truth, logits, id.into(), 0.5);
         p.tags = tags
             .iter()
             .map(|(k, v)| (k.to_string(), v.to_string()))

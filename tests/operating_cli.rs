@@ -1,0 +1,266 @@
+//! The decision threshold as part of the model (`--target-recall`, `--threshold`, the
+//! `decision_threshold` metadata) and fine-tuning from pre-trained weights (`--weights`,
+//! `train.freeze`).
+#![cfg(feature = "train")]
+use std::path::Path;
+
+use crate::util::{
+    TINY, curbfuse_fails, curbfuse_ok, read_json as json, simulated, tempdir, write,
+};
+
+fn train(dir: &Path, cfg: &str, data: &str, name: &str, extra: &[&str]) -> String {
+    let c = dir.join(format!("{name}.toml"));
+    write(&c, cfg);
+    let c = c.display().to_string();
+    let mut args = vec!["train", "--config", &c, "--data", data, "--name", name];
+    args.extend_from_slice(extra);
+    curbfuse_ok(dir, &args)
+}
+
+#[test]
+fn a_target_recall_chooses_the_threshold_that_travels_with_the_model() {
+    let tmp = tempdir();
+    let dir = tmp.path();
+    let data = simulated(dir, 60, 5).display().to_string();
+    let out = train(dir, TINY, &data, "r", &["--target-recall", "1.0"]);
+    let m = json(&dir.join("runs/train/r/metrics.json"));
+    let op = &m["operating_point"];
+    assert_eq!(op["target_recall"], 1.0, "{m}");
+    assert_eq!(op["misses"], 0, "{op}");
+    assert_eq!(op["recall"], 1.0, "{op}");
+    let t = m["threshold"].as_f64().unwrap();
+    assert_eq!(op["threshold"].as_f64(), Some(t));
+    assert!(t > 0.0 && t < 1.0, "{t}");
+    // At recall 1 no positive of val is missed, so the confusion matrix has no false negative.
+    assert_eq!(m["confusion"][1][0], 0, "{m}");
+    assert!(m["calibration"]["ece"].as_f64().is_some(), "{m}");
+    assert!(
+        out.contains("decision threshold") && out.contains("recall ≥ 1"),
+        "{out}"
+    );
+    for png in ["pr_curve.png", "reliability.png"] {
+        assert!(dir.join("runs/train/r").join(png).is_file(), "{png}");
+    }
+
+    // The export carries it; val on the burn weights and on the ONNX file decides at it and
+    // reproduces training's report of its val split.
+    let side = json(&dir.join("runs/train/r/model.json"));
+    assert_eq!(side["decision_threshold"].as_f64(), Some(t), "{side}");
+    assert_eq!(side["model_io_version"], 2);
+    for model in ["runs/train/r/weights/best", "runs/train/r/best.onnx"] {
+        let j = dir.join("v.json");
+        curbfuse_ok(
+            dir,
+            &[
+                "val",
+                "--model",
+                model,
+                "--data",
+                &data,
+                "--json",
+                &j.display().to_string(),
+            ],
+        );
+        let v = json(&j);
+        assert_eq!(v["threshold"].as_f64(), Some(t), "{model}");
+        assert_eq!(v["confusion"], m["confusion"], "{model}");
+    }
+
+    // `--threshold` overrides it for one command; `export --threshold` records another.
+    let j = dir.join("half.json");
+    curbfuse_ok(
+        dir,
+        &[
+            "val",
+            "--model",
+            "runs/train/r/best.onnx",
+            "--data",
+            &data,
+            "--threshold",
+            "0.5",
+            "--json",
+            &j.display().to_string(),
+        ],
+    );
+    assert_eq!(json(&j)["threshold"], 0.5);
+    curbfuse_ok(
+        dir,
+        &[
+            "export",
+            "--weights",
+            "runs/train/r/weights/best",
+            "--out",
+            "x/m.onnx",
+            "--threshold",
+            "0.25",
+        ],
+    );
+    assert_eq!(json(&dir.join("x/model.json"))["decision_threshold"], 0.25);
+    let p = curbfuse_ok(
+        dir,
+        &[
+            "predict", "--model", "x/m.onnx", "--data", &data, "--json", "p.json",
+        ],
+    );
+    let frames = json(&dir.join("p.json"));
+    let frames = frames["frames"].as_array().unwrap();
+    assert!(!frames.is_empty(), "{p}");
+    for f in frames {
+        let prob = f["p_positive"].as_f64().unwrap();
+        let class = f["class"].as_str().unwrap();
+        // Away from the threshold (f32 rounding) the class is p > 0.25.
+        if (prob - 0.25).abs() > 1e-4 {
+            assert_eq!(class == "positive", prob > 0.25, "{f}");
+        }
+    }
+
+    // val's own operating point for another target, and bad values.
+    let j = dir.join("op.json");
+    let out = curbfuse_ok(
+        dir,
+        &[
+            "val",
+            "--model",
+            "runs/train/r/best.onnx",
+            "--data",
+            &data,
+            "--split",
+            "all",
+            "--target-recall",
+            "0.9",
+            "--json",
+            &j.display().to_string(),
+        ],
+    );
+    let v = json(&j);
+    assert!(
+        v["operating_point"]["recall"].as_f64().unwrap() >= 0.9,
+        "{v}"
+    );
+    assert!(out.contains("operating point for recall ≥ 0.9"), "{out}");
+    let err = curbfuse_fails(
+        dir,
+        &[
+            "val",
+            "--model",
+            "runs/train/r/best.onnx",
+            "--data",
+            &data,
+            "--threshold",
+            "1.5",
+        ],
+        2,
+    );
+    assert!(err.contains("--threshold"), "{err}");
+    let err = curbfuse_fails(
+        dir,
+        &[
+            "train",
+            "--data",
+            &data,
+            "--target-recall",
+            "0",
+            "--name",
+            "bad",
+        ],
+        2,
+    );
+    assert!(err.contains("train.target_recall"), "{err}");
+}
+
+#[test]
+fn fine_tuning_starts_from_the_weights_and_keeps_frozen_parts() {
+    let tmp = tempdir();
+    let dir = tmp.path();
+    let data = simulated(dir, 40, 2).display().to_string();
+    train(dir, TINY, &data, "pre", &[]);
+    let weights = dir
+        .join("runs/train/pre/weights/best")
+        .display()
+        .to_string();
+
+    // The camera and the head frozen: only the Leddar branch moves.
+    let frozen = format!("{TINY}freeze = [\"camera\", \"head\"]\n");
+    let out = train(dir, &frozen, &data, "led", &["--weights", &weights]);
+    assert!(out.contains("results in"), "{out}");
+    let load = |run: &str| {
+        let p = dir.join("runs/train").join(run).join("weights/best");
+        curb_model::Trained::load(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+    };
+    let values = |t: &curb_model::Trained| {
+        let cam = t.model.camera.as_ref().expect("camera branch");
+        let led = t.model.leddar.as_ref().expect("leddar branch");
+        let v = |x: burn::tensor::TensorData| x.try_to_vec::<f32>().expect("f32 weights");
+        (
+            v(cam.convs[0].weight.val().into_data()),
+            v(t.model.head[0].weight.val().into_data()),
+            v(led.layers[0].weight.val().into_data()),
+        )
+    };
+    let (pre, led) = (values(&load("pre")), values(&load("led")));
+    assert_eq!(pre.0, led.0, "frozen camera weights moved");
+    assert_eq!(pre.1, led.1, "frozen head weights moved");
+    assert_ne!(pre.2, led.2, "the Leddar branch did not train");
+    // Nothing frozen: the camera moves too.
+    train(dir, TINY, &data, "free", &["--weights", &weights]);
+    assert_ne!(pre.0, values(&load("free")).0);
+    // Freezing every part is refused: nothing would train.
+    let all = format!("{TINY}freeze = [\"camera\", \"leddar\", \"head\"]\n");
+    let c = dir.join("all.toml");
+    write(&c, &all);
+    let err = curbfuse_fails(
+        dir,
+        &[
+            "train",
+            "--config",
+            &c.display().to_string(),
+            "--data",
+            &data,
+            "--weights",
+            &weights,
+            "--name",
+            "all",
+        ],
+        2,
+    );
+    assert!(err.contains("nothing would train"), "{err}");
+
+    // Another architecture is refused, naming what differs.
+    let wide = TINY.replace("head_widths = [16]", "head_widths = [32]");
+    let c = dir.join("wide.toml");
+    write(&c, &wide);
+    let err = curbfuse_fails(
+        dir,
+        &[
+            "train",
+            "--config",
+            &c.display().to_string(),
+            "--data",
+            &data,
+            "--weights",
+            &weights,
+            "--name",
+            "wide",
+        ],
+        2,
+    );
+    assert!(
+        err.contains("architecture") && err.contains("head=32"),
+        "{err}"
+    );
+    // Freezing without weights is a config error.
+    let c = dir.join("f.toml");
+    write(&c, format!("{TINY}freeze = [\"camera\"]\n"));
+    let err = curbfuse_fails(
+        dir,
+        &[
+            "train",
+            "--config",
+            &c.display().to_string(),
+            "--data",
+            &data,
+        ],
+        2,
+    );
+    assert!(err.contains("train.freeze"), "{err}");
+}
