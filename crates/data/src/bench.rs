@@ -129,6 +129,7 @@ pub fn synthetic_loader_bench(
             description: None,
             leddar: None,
             ljr: vec![],
+            leddar_sessions: vec![],
         },
     )?;
     for i in 0..DISTINCT {

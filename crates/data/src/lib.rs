@@ -37,7 +37,7 @@ pub use read::{Dataset, DatasetSummary, StreamSummary};
 pub use selection::{Selection, select};
 pub use spec::{
     CameraRecord, DatasetToml, Label, LeddarDistances, LeddarGeometry, LeddarRecord, LjrSource,
-    SPEC_VERSION, Split, Tags,
+    SPEC_VERSION, SessionLeddar, Split, Tags,
 };
 pub use split::{ClassBalance, SplitReport, assign_splits, split_report};
 pub use write::{CameraCsvWriter, LeddarCsvWriter, write_dataset_toml};

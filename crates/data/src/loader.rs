@@ -355,6 +355,7 @@ mod tests {
                 description: None,
                 leddar: None,
                 ljr: vec![],
+                leddar_sessions: vec![],
             },
         )
         .unwrap();

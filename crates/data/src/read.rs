@@ -186,6 +186,15 @@ impl Dataset {
         self.meta.leddar.clone().unwrap_or_default()
     }
 
+    /// The Leddar geometry of frames of `session`: its `[[leddar_sessions]]` entry in
+    /// `dataset.toml`, else [`Dataset::geometry`].
+    pub fn geometry_for_session(&self, session: Option<&str>) -> LeddarGeometry {
+        self.meta
+            .leddar_for_session(session)
+            .cloned()
+            .unwrap_or_default()
+    }
+
     /// Decode every camera image (in parallel) and reject a corrupt, truncated or 0×0 one with
     /// its path and camera.csv line. The first bad image in file order is reported.
     pub fn verify_images(&self) -> Result<()> {
@@ -430,6 +439,38 @@ pub fn parse_dataset_toml(text: &str, path: &Path) -> Result<DatasetToml> {
     if let Some(g) = &meta.leddar {
         check_geometry(g).map_err(|(field, msg)| {
             Error::invalid(path, key_line(text, field), format!("leddar.{field}"), msg)
+        })?;
+    }
+    let mut seen = std::collections::HashSet::new();
+    for (i, e) in meta.leddar_sessions.iter().enumerate() {
+        let quoted = format!("\"{}\"", e.session);
+        let line = text
+            .lines()
+            .position(|l| l.trim_start().starts_with("session") && l.contains(&quoted))
+            .map_or(0, |i| i + 1);
+        if e.session.trim().is_empty() {
+            return Err(Error::invalid(
+                path,
+                line,
+                format!("leddar_sessions[{i}].session"),
+                "session name must not be empty",
+            ));
+        }
+        if !seen.insert(e.session.as_str()) {
+            return Err(Error::invalid(
+                path,
+                line,
+                format!("leddar_sessions[{i}].session"),
+                format!("session {:?} is listed twice", e.session),
+            ));
+        }
+        check_geometry(&e.leddar).map_err(|(field, msg)| {
+            Error::invalid(
+                path,
+                line,
+                format!("leddar_sessions[{i}].leddar.{field}"),
+                msg,
+            )
         })?;
     }
     Ok(meta)
@@ -1013,6 +1054,55 @@ mod tests {
     }
 
     #[test]
+    fn per_session_leddar_geometry_is_read_and_checked() -> Result<()> {
+        let fan: Vec<String> = (0..N_CHANNELS).map(|i| format!("{}", 10 + 2 * i)).collect();
+        let head = format!(
+            "spec_version = 1\nname = \"w\"\n[leddar]\nmount_height_m = 0.9\n\
+             channel_depression_deg = [{}]\n",
+            fan.join(", ")
+        );
+        let entry = |s: &str, h: f64| {
+            format!(
+                "[[leddar_sessions]]\nsession = \"{s}\"\n[leddar_sessions.leddar]\n\
+                 mount_height_m = {h}\nchannel_depression_deg = [{}]\n",
+                fan.join(", ")
+            )
+        };
+        let path = Path::new("dataset.toml");
+        let meta = parse_dataset_toml(
+            &format!("{head}{}{}", entry("a", 0.7), entry("b", 1.1)),
+            path,
+        )?;
+        assert_eq!(
+            meta.leddar_for_session(Some("b")).map(|g| g.mount_height_m),
+            Some(1.1)
+        );
+        assert_eq!(
+            meta.leddar_for_session(Some("z")).map(|g| g.mount_height_m),
+            Some(0.9)
+        );
+        assert_eq!(
+            meta.leddar_for_session(None).map(|g| g.mount_height_m),
+            Some(0.9)
+        );
+        let text = format!("{head}{}{}", entry("a", 0.7), entry("a", 1.1));
+        let e = parse_dataset_toml(&text, path).unwrap_err().to_string();
+        assert!(
+            e.contains("leddar_sessions[1].session") && e.contains("twice"),
+            "{e}"
+        );
+        let text = format!("{head}{}{}", entry("a", 0.7), entry("b", -1.0));
+        let e = parse_dataset_toml(&text, path).unwrap_err().to_string();
+        assert!(
+            e.contains("leddar_sessions[1].leddar.mount_height_m"),
+            "{e}"
+        );
+        let line = text.lines().position(|l| l.contains("\"b\"")).unwrap() + 1;
+        assert!(e.contains(&format!(":{line}")), "line {line} named: {e}");
+        Ok(())
+    }
+
+    #[test]
     fn spec_examples_open_and_verify() -> Result<()> {
         let ds = Dataset::open(&examples().join("walker-small"))?;
         ds.verify_images()?;
@@ -1200,6 +1290,7 @@ mod tests {
                 description: None,
                 leddar: Some(LeddarGeometry::default()),
                 ljr: vec![],
+                leddar_sessions: vec![],
             },
         )?;
         let mut w = LeddarCsvWriter::create(root, false, &[])?;

@@ -27,6 +27,31 @@ pub struct DatasetToml {
     /// Optional LJR recordings (paths relative to the root) used instead of `leddar.csv`.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub ljr: Vec<LjrSource>,
+    /// Optional per-session Leddar mountings (sessions recorded with the unit mounted
+    /// otherwise); a session not listed uses `[leddar]`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub leddar_sessions: Vec<SessionLeddar>,
+}
+
+impl DatasetToml {
+    /// The Leddar geometry of frames of `session`: its `[[leddar_sessions]]` entry, else
+    /// `[leddar]`.
+    pub fn leddar_for_session(&self, session: Option<&str>) -> Option<&LeddarGeometry> {
+        session
+            .and_then(|s| self.leddar_sessions.iter().find(|e| e.session == s))
+            .map(|e| &e.leddar)
+            .or(self.leddar.as_ref())
+    }
+}
+
+/// One `[[leddar_sessions]]` entry: the Leddar mounting of one session.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SessionLeddar {
+    /// Session name (the `session` column of leddar.csv).
+    pub session: String,
+    /// Its mounting geometry (same keys as `[leddar]`).
+    pub leddar: LeddarGeometry,
 }
 
 /// One LJR recording listed in `dataset.toml` with the label and session its frames carry.

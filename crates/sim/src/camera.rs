@@ -5,8 +5,10 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::config::CameraConfig;
+use crate::leddar::litter_at;
 use crate::scene::{Light, Marking, Pavement, Scene, Surface};
 use crate::trace::{Hit, trace};
+use crate::variety::CameraLook;
 
 /// A camera with its per-pixel ray directions (camera frame: x right, y down, z forward).
 #[derive(Debug, Clone)]
@@ -22,6 +24,7 @@ pub struct Camera {
     noise: f32,
     dirs: Vec<[f32; 3]>,
     vignette: Vec<f32>,
+    look: Option<CameraLook>,
 }
 
 /// Reusable per-thread buffers, so rendering allocates nothing per pixel or per frame.
@@ -31,6 +34,23 @@ pub struct Scratch {
     tint: Vec<u8>,
     sums: Vec<f32>,
     tmp: Vec<f32>,
+    /// The camera of the walk last rendered with domain variety, keyed by (seed, session).
+    session_camera: Option<(u64, u64, Camera)>,
+}
+
+impl Scratch {
+    /// Take the cached camera of walk (`seed`, `session`), if it is the one held.
+    pub(crate) fn take_camera(&mut self, seed: u64, session: u64) -> Option<Camera> {
+        match self.session_camera.take() {
+            Some((a, b, c)) if a == seed && b == session => Some(c),
+            _ => None,
+        }
+    }
+
+    /// Keep the camera of walk (`seed`, `session`) for its next frame.
+    pub(crate) fn put_camera(&mut self, seed: u64, session: u64, camera: Camera) {
+        self.session_camera = Some((seed, session, camera));
+    }
 }
 
 /// Tint table for RGB output, indexed by the shading's tint id.
@@ -74,7 +94,7 @@ const fn noise_table() -> [f32; 4096] {
 
 /// Value noise in [0, 1) of lattice cell (i, j) under `salt` (period 64 cells per axis).
 #[inline]
-fn noise(i: i32, j: i32, salt: u32) -> f32 {
+pub(crate) fn noise(i: i32, j: i32, salt: u32) -> f32 {
     let idx = ((i as u32 & 63) | ((j as u32 & 63) << 6)) ^ (salt & 4095);
     NOISE[idx as usize & 4095]
 }
@@ -82,7 +102,7 @@ fn noise(i: i32, j: i32, salt: u32) -> f32 {
 /// floor() as an integer, branch-free, for |x| < 2^22: round-to-nearest of x − 0.5 through the
 /// float mantissa (a saturating `as i32` cast costs compares and a libm `floor` a call).
 #[inline]
-fn ffloor(x: f32) -> i32 {
+pub(crate) fn ffloor(x: f32) -> i32 {
     const MAGIC: f32 = 12_582_912.0; // 1.5 · 2^23
     ((x - 0.499_999_97 + MAGIC).to_bits() as i32).wrapping_sub(MAGIC.to_bits() as i32)
 }
@@ -109,6 +129,15 @@ struct Look {
 impl Camera {
     /// Precompute the rays of a configuration.
     pub fn new(cfg: &CameraConfig) -> Self {
+        Self::build(cfg, None)
+    }
+
+    /// A camera with its own exposure, gamma and vignetting (domain variety).
+    pub fn with_look(cfg: &CameraConfig, look: CameraLook) -> Self {
+        Self::build(cfg, Some(look))
+    }
+
+    fn build(cfg: &CameraConfig, look: Option<CameraLook>) -> Self {
         let w = cfg.width as usize;
         let h = cfg.height as usize;
         let f = (w as f32 / 2.0) / (cfg.hfov_deg as f32 / 2.0).to_radians().tan();
@@ -124,7 +153,10 @@ impl Camera {
                 dirs.push([dx / n, dy / n, 1.0 / n]);
                 // cos^3 falloff, softened.
                 let c = 1.0 / n;
-                vignette.push(0.6 + 0.4 * c * c * c);
+                vignette.push(match look {
+                    None => 0.6 + 0.4 * c * c * c,
+                    Some(l) => 1.0 - l.vignetting * (1.0 - c * c * c),
+                });
             }
         }
         Camera {
@@ -136,6 +168,7 @@ impl Camera {
             noise: cfg.noise as f32,
             dirs,
             vignette,
+            look,
         }
     }
 
@@ -207,6 +240,12 @@ impl Camera {
         }
         if s.blur_px > 0 {
             self.blur_vertical(scratch, s.blur_px as usize + 1);
+        }
+        if let Some(lk) = &self.look {
+            let inv_gamma = 1.0 / lk.gamma;
+            for l in scratch.lum.iter_mut() {
+                *l = (*l * lk.exposure).max(0.0).powf(inv_gamma);
+            }
         }
         // Sensor noise: a fast xorshift stream seeded from the frame's ChaCha; triangular
         // distribution (sum of two uniforms) scaled to the configured standard deviation.
@@ -391,6 +430,13 @@ fn shade(s: &Scene, lk: &Look, hit: &Hit, r: [f32; 3]) -> (f32, u8) {
                 albedo = 0.22 + 0.3 * noise(li, lj, lk.seed ^ 0x0a5a);
                 tint = 8;
             }
+        }
+        if matches!(hit.surface, Surface::Pavement | Surface::CurbTop)
+            && let Some((_, nir)) = litter_at(s, p)
+        {
+            // Vegetation and litter: dark in the visible whatever their NIR brightness.
+            albedo = 0.15 + 0.5 * (nir - 0.4);
+            tint = 8;
         }
         let mut light = lk.ground + lamp;
         if let Some((a, cc, k)) = s.shadow

@@ -13,6 +13,7 @@
 //! | `[camera]` | see [`CameraConfig`] | | |
 //! | `[leddar]` | see [`LeddarConfig`] | | |
 //! | `[scene]` | see [`SceneConfig`] | | |
+//! | `[variety]` | off, see [`VarietyConfig`] | per-session camera and Leddar randomisation (CLI `--variety`) | |
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -45,6 +46,10 @@ pub struct SimConfig {
     pub leddar: LeddarConfig,
     /// Scene mix: curb geometry ranges, walker jitter, condition frequencies.
     pub scene: SceneConfig,
+    /// Domain variety: per-session draws of what one camera and one Leddar unit fix (off by
+    /// default; left out of the written config while it is the default).
+    #[serde(skip_serializing_if = "VarietyConfig::is_default")]
+    pub variety: VarietyConfig,
 }
 
 impl Default for SimConfig {
@@ -61,6 +66,7 @@ impl Default for SimConfig {
             camera: CameraConfig::default(),
             leddar: LeddarConfig::default(),
             scene: SceneConfig::default(),
+            variety: VarietyConfig::default(),
         }
     }
 }
@@ -151,6 +157,160 @@ impl LeddarConfig {
             channel_depression_deg: self.channel_depression_deg.clone(),
             max_range_m: self.max_range_m,
         }
+    }
+}
+
+/// `[variety]`: domain variety. When `enabled`, every walk (session) draws, uniformly within
+/// these ranges, what one camera and one Leddar unit would fix for a whole recording; the
+/// scene layouts are the same as with the switch off. Off, the simulator makes exactly what it
+/// makes without this table. The Leddar mounting drawn per walk is written to `dataset.toml`
+/// (`[[leddar_sessions]]`).
+///
+/// | Key | Default range | Physical source |
+/// |-----|---------------|-----------------|
+/// | `exposure` | 0.6–1.6 (×) | auto-exposure of a CMOS camera settles within about ±0.7 EV of mid-grey on scenes with sky, shadow and bright pavement |
+/// | `camera_noise` | 0.005–0.04 | temporal noise std of an 8-bit CMOS output, fraction of full scale: ≈ 46 dB SNR at base gain to ≈ 28 dB at high analogue gain (replaces `camera.noise`) |
+/// | `gamma` | 0.8–1.25 | the output transfer curve relative to the simulator's (sRGB / Rec. 709 encoding and in-camera tone curves, ≈ 1/2.6 … 1/1.8) |
+/// | `blur_probability` | 0.05–0.5 | share of frames with motion blur: exposure times of 2–20 ms at walking speed with head bounce |
+/// | `max_blur_px` | 2–12 | the same exposure range in pixels of vertical smear |
+/// | `hfov_deg` | 55–100 | M12 board lenses on 1/3"–1/2.7" sensors (2.1–4 mm focal length) |
+/// | `camera_height_m` | 0.8–1.2 | handle-bar mounts of walkers and rollators |
+/// | `camera_pitch_deg` | 25–45 | a mount aimed at the 1–3 m zone from those heights |
+/// | `vignetting` | 0.1–0.6 | weight k of the lens's cos³ light fall-off, v = 1 − k(1 − cos³θ): short M12 lenses lose 20–60 % of the light at the corner; the fixed model uses k = 0.4 |
+/// | `leddar_height_m` | 0.6–1.2 | where a 70 × 50 mm Leddar M16 module fits on a walker frame |
+/// | `leddar_pitch_deg` | −4–4 | mounting tilt added to every channel's depression (bracket tolerance, user adjustment) |
+/// | `range_offset_m` | −0.05–0.05 | a unit's constant range bias: the M16 datasheet accuracy of ±5 cm |
+/// | `range_noise_m` | 0.005–0.02 | range noise std at 0 m of a good echo (replaces `leddar.range_noise_m`; M16 readings repeat to ≈ 1 cm on bright targets) |
+/// | `range_noise_per_m` | 0.002–0.008 | growth of that std per metre of range (replaces `leddar.range_noise_per_m`): the echo weakens as 1/r² |
+/// | `weak_amplitude` | 2–20 | amplitude below which the noise grows further, as √(weak / amplitude): timing jitter of a time-of-flight echo scales with 1/√SNR (the detection threshold is `leddar.amplitude_threshold`) |
+/// | `dropout_probability` | 0.002–0.05 | lost echoes per channel and frame (replaces `leddar.dropout_probability`) |
+/// | `spurious_probability` | 0.001–0.02 | spurious echoes per channel and frame (dust, insects, cross-talk; replaces `leddar.spurious_probability`; leaves and rain add as before) |
+/// | `wet_reflectivity` | 0.3–0.8 | NIR reflectivity of wet ground relative to dry (a water film darkens asphalt and concrete by 20–70 % at 905 nm; the fixed value is 0.5) |
+/// | `litter_fraction` | 0–0.15 | share of the pavement covered by vegetation and litter (grass in joints, twigs, paper, bottles) |
+/// | `litter_height_m` | 0.01–0.08 | height of that cover: a beam meeting it echoes from its top, above the pavement |
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VarietyConfig {
+    /// Draw the settings below per walk (CLI `--variety`).
+    pub enabled: bool,
+    /// Exposure: scale of the scene luminance, [min, max].
+    pub exposure: [f64; 2],
+    /// Sensor noise std, fraction of full scale, [min, max].
+    pub camera_noise: [f64; 2],
+    /// Output gamma (pixel = luminance^(1/gamma)), [min, max].
+    pub gamma: [f64; 2],
+    /// Share of frames with motion blur, [min, max].
+    pub blur_probability: [f64; 2],
+    /// Largest motion blur, pixels, [min, max].
+    pub max_blur_px: [u32; 2],
+    /// Horizontal field of view, degrees, [min, max].
+    pub hfov_deg: [f64; 2],
+    /// Camera optical centre above the pavement, metres, [min, max].
+    pub camera_height_m: [f64; 2],
+    /// Camera pitch below horizontal, degrees, [min, max].
+    pub camera_pitch_deg: [f64; 2],
+    /// Vignetting: weight of the cos³ light fall-off, [min, max].
+    pub vignetting: [f64; 2],
+    /// Leddar mount height, metres, [min, max].
+    pub leddar_height_m: [f64; 2],
+    /// Leddar mounting tilt added to every channel's depression, degrees, [min, max].
+    pub leddar_pitch_deg: [f64; 2],
+    /// Constant range bias of the unit, metres, [min, max].
+    pub range_offset_m: [f64; 2],
+    /// Range noise std at 0 m, metres, [min, max].
+    pub range_noise_m: [f64; 2],
+    /// Range noise growth per metre of range, [min, max].
+    pub range_noise_per_m: [f64; 2],
+    /// Amplitude below which range noise grows as sqrt(weak / amplitude), sensor units, [min, max].
+    pub weak_amplitude: [f64; 2],
+    /// Lost echoes per channel and frame, [min, max].
+    pub dropout_probability: [f64; 2],
+    /// Spurious echoes per channel and frame, [min, max].
+    pub spurious_probability: [f64; 2],
+    /// NIR reflectivity of wet ground relative to dry, [min, max].
+    pub wet_reflectivity: [f64; 2],
+    /// Share of the pavement covered by vegetation and litter, [min, max].
+    pub litter_fraction: [f64; 2],
+    /// Height of that cover, metres, [min, max].
+    pub litter_height_m: [f64; 2],
+}
+
+impl Default for VarietyConfig {
+    fn default() -> Self {
+        VarietyConfig {
+            enabled: false,
+            exposure: [0.6, 1.6],
+            camera_noise: [0.005, 0.04],
+            gamma: [0.8, 1.25],
+            blur_probability: [0.05, 0.5],
+            max_blur_px: [2, 12],
+            hfov_deg: [55.0, 100.0],
+            camera_height_m: [0.8, 1.2],
+            camera_pitch_deg: [25.0, 45.0],
+            vignetting: [0.1, 0.6],
+            leddar_height_m: [0.6, 1.2],
+            leddar_pitch_deg: [-4.0, 4.0],
+            range_offset_m: [-0.05, 0.05],
+            range_noise_m: [0.005, 0.02],
+            range_noise_per_m: [0.002, 0.008],
+            weak_amplitude: [2.0, 20.0],
+            dropout_probability: [0.002, 0.05],
+            spurious_probability: [0.001, 0.02],
+            wet_reflectivity: [0.3, 0.8],
+            litter_fraction: [0.0, 0.15],
+            litter_height_m: [0.01, 0.08],
+        }
+    }
+}
+
+impl VarietyConfig {
+    /// True for the default table (switch off, default ranges): then it is not written out.
+    pub fn is_default(&self) -> bool {
+        *self == VarietyConfig::default()
+    }
+
+    fn check(&self, c: &Checker<'_>) -> Result<()> {
+        c.interval("variety.exposure", self.exposure, 0.05, 20.0)?;
+        c.interval("variety.camera_noise", self.camera_noise, 0.0, 0.5)?;
+        c.interval("variety.gamma", self.gamma, 0.2, 5.0)?;
+        c.interval("variety.blur_probability", self.blur_probability, 0.0, 1.0)?;
+        c.interval_u("variety.max_blur_px", self.max_blur_px, 0, 64)?;
+        c.interval("variety.hfov_deg", self.hfov_deg, 10.0, 150.0)?;
+        c.interval("variety.camera_height_m", self.camera_height_m, 0.2, 3.0)?;
+        c.interval("variety.camera_pitch_deg", self.camera_pitch_deg, 0.0, 80.0)?;
+        c.interval("variety.vignetting", self.vignetting, 0.0, 0.95)?;
+        c.interval("variety.leddar_height_m", self.leddar_height_m, 0.1, 3.0)?;
+        c.interval(
+            "variety.leddar_pitch_deg",
+            self.leddar_pitch_deg,
+            -30.0,
+            30.0,
+        )?;
+        c.interval("variety.range_offset_m", self.range_offset_m, -0.5, 0.5)?;
+        c.interval("variety.range_noise_m", self.range_noise_m, 0.0, 1.0)?;
+        c.interval(
+            "variety.range_noise_per_m",
+            self.range_noise_per_m,
+            0.0,
+            0.2,
+        )?;
+        c.interval("variety.weak_amplitude", self.weak_amplitude, 0.0, 1.0e4)?;
+        c.interval(
+            "variety.dropout_probability",
+            self.dropout_probability,
+            0.0,
+            1.0,
+        )?;
+        c.interval(
+            "variety.spurious_probability",
+            self.spurious_probability,
+            0.0,
+            1.0,
+        )?;
+        c.interval("variety.wet_reflectivity", self.wet_reflectivity, 0.0, 1.0)?;
+        c.interval("variety.litter_fraction", self.litter_fraction, 0.0, 1.0)?;
+        c.interval("variety.litter_height_m", self.litter_height_m, 0.0, 0.3)?;
+        Ok(())
     }
 }
 
@@ -294,6 +454,15 @@ impl Checker<'_> {
         } else {
             Err(self.err(key, format!("{v} is outside [{lo}, {hi}]")))
         }
+    }
+
+    fn interval_u(&self, key: &str, v: [u32; 2], lo: u32, hi: u32) -> Result<()> {
+        self.range_u(key, v[0], lo, hi)?;
+        self.range_u(key, v[1], lo, hi)?;
+        if v[0] > v[1] {
+            return Err(self.err(key, format!("min {} is above max {}", v[0], v[1])));
+        }
+        Ok(())
     }
 
     fn interval(&self, key: &str, v: [f64; 2], lo: f64, hi: f64) -> Result<()> {
@@ -442,6 +611,7 @@ impl SimConfig {
         c.range("scene.cobble_fraction", s.cobble_fraction, 0.0, 1.0)?;
         c.range("scene.obstacle_fraction", s.obstacle_fraction, 0.0, 1.0)?;
         c.range("scene.shadow_fraction", s.shadow_fraction, 0.0, 1.0)?;
+        self.variety.check(&c)?;
         Ok(())
     }
 }
@@ -467,6 +637,29 @@ mod tests {
     fn example_config_is_the_default() -> Result<()> {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/sim.toml");
         assert_eq!(SimConfig::load(&path)?, SimConfig::default());
+        Ok(())
+    }
+
+    #[test]
+    fn variety_is_written_only_when_set() -> Result<()> {
+        let off = toml::to_string(&SimConfig::default()).expect("serialize");
+        assert!(!off.contains("variety"), "{off}");
+        let mut cfg = SimConfig::default();
+        cfg.variety.enabled = true;
+        cfg.variety.hfov_deg = [60.0, 60.0];
+        let text = toml::to_string(&cfg).expect("serialize");
+        let back = SimConfig::from_toml_str(&text).map_err(|m| Error::ConfigParse {
+            path: "inline".into(),
+            message: m,
+        })?;
+        assert_eq!(back, cfg);
+        let bad = SimConfig::from_toml_str("[variety]\nenabled = true\nhfov_deg = [90.0, 60.0]\n")
+            .map_err(|m| Error::ConfigParse {
+                path: "inline".into(),
+                message: m,
+            })?;
+        let e = bad.check().expect_err("min above max accepted").to_string();
+        assert!(e.contains("variety.hfov_deg"), "{e}");
         Ok(())
     }
 

@@ -1,4 +1,5 @@
-//! Writing a simulated walker-dataset v1 directory: `dataset.toml`, `simulate.toml` (generator,
+//! Writing a simulated walker-dataset v1 directory: `dataset.toml` (with domain variety, each
+//! walk's Leddar mounting in `[[leddar_sessions]]`), `simulate.toml` (generator,
 //! scene-model version [`crate::SIM_VERSION`], seed and resolved config, for reproduction),
 //! `images/*.png`, `camera.csv`, `leddar.csv`.
 //!
@@ -10,7 +11,7 @@ use std::time::Instant;
 
 use curb_data::{
     CameraCsvWriter, CameraRecord, DatasetToml, Label, LeddarCsvWriter, LeddarRecord, SPEC_VERSION,
-    write_dataset_toml,
+    SessionLeddar, write_dataset_toml,
 };
 use image::ImageEncoder;
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
@@ -154,6 +155,23 @@ pub fn simulate(
     let images = out.join("images");
     std::fs::create_dir_all(&images).map_err(|e| Error::io(&images, e))?;
     let mode = if cfg.unpaired { "unpaired" } else { "paired" };
+    let (led_prefix, led_seed) = if cfg.unpaired {
+        ("led", seed ^ UNPAIRED_LEDDAR_SEED)
+    } else {
+        ("s", seed)
+    };
+    // With domain variety every walk has its own Leddar mounting.
+    let sessions = frames.div_ceil(u64::from(cfg.frames_per_session.max(1)));
+    let leddar_sessions = if cfg.variety.enabled {
+        (0..sessions)
+            .map(|s| SessionLeddar {
+                session: session_name(led_prefix, s),
+                leddar: crate::variety::session_geometry(cfg, led_seed, s),
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
     let meta = DatasetToml {
         spec_version: SPEC_VERSION,
         name: cfg.name.clone(),
@@ -163,6 +181,7 @@ pub fn simulate(
         )),
         leddar: Some(cfg.leddar.geometry()),
         ljr: Vec::new(),
+        leddar_sessions,
     };
     write_dataset_toml(out, &meta)?;
     let prov = Provenance {
@@ -184,16 +203,7 @@ pub fn simulate(
     let mut cam_w = CameraCsvWriter::create(out, &tags)?;
     let mut led_w = LeddarCsvWriter::create(out, cfg.write_amplitudes, &tags)?;
     let width = ((frames.max(1) - 1).to_string().len()).max(6);
-    let (cam_prefix, led_prefix) = if cfg.unpaired {
-        ("cam", "led")
-    } else {
-        ("s", "s")
-    };
-    let led_seed = if cfg.unpaired {
-        seed ^ UNPAIRED_LEDDAR_SEED
-    } else {
-        seed
-    };
+    let cam_prefix = if cfg.unpaired { "cam" } else { "s" };
     let (w, h, rgb) = (
         sim.camera().width as u32,
         sim.camera().height as u32,

@@ -5,9 +5,16 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
+use crate::camera::{ffloor, noise};
 use crate::config::LeddarConfig;
 use crate::scene::{Light, Scene, Surface};
 use crate::trace::trace;
+use crate::variety::LeddarUnit;
+
+/// NIR reflectivity of vegetation and litter (green leaves and paper are bright at 905 nm).
+const LITTER_REFLECTIVITY: [f32; 2] = [0.4, 0.8];
+/// Size of a litter patch on the pavement, metres.
+const LITTER_CELL_M: f32 = 0.06;
 
 /// Amplitude of a perfectly white Lambertian target 1 m away, seen head-on (sensor units).
 const AMPLITUDE_SCALE: f32 = 400.0;
@@ -32,6 +39,8 @@ pub struct LeddarTruth {
     pub spurious: [bool; N_CHANNELS],
     /// The channel reports no echo.
     pub no_echo: [bool; N_CHANNELS],
+    /// The echo came from vegetation or litter lying on the pavement (above the ground).
+    pub litter: [bool; N_CHANNELS],
     /// Height of the sensor above the walker's pavement this frame, metres.
     pub sensor_height_m: f32,
     /// Effective depression of each beam this frame (configured + walker pitch), degrees.
@@ -58,7 +67,28 @@ fn reflectivity(s: &Scene, surface: Surface, albedo_obstacle: f32) -> f32 {
     } else {
         1.0
     };
-    dry * leaf * if wet { 0.5 } else { 1.0 }
+    dry * leaf * if wet { s.wet_reflectivity } else { 1.0 }
+}
+
+/// Height of the vegetation or litter cover at ground point `p` (walker frame), metres, and its
+/// reflectivity; `None` where the pavement is bare. Patches are anchored to the world (the
+/// scene's texture frame), so a patch stays put as the walker passes it.
+pub fn litter_at(s: &Scene, p: [f32; 3]) -> Option<(f32, f32)> {
+    let l = &s.litter;
+    if l.fraction <= 0.0 || l.height_m <= 0.0 {
+        return None;
+    }
+    let tex_t = [-s.tex_n[1], s.tex_n[0]];
+    let u = s.tex_n[0] * p[0] + s.tex_n[1] * p[1] + s.tex_u;
+    let v = tex_t[0] * p[0] + tex_t[1] * p[1] + s.tex_v;
+    let (i, j) = (ffloor(u / LITTER_CELL_M), ffloor(v / LITTER_CELL_M));
+    let seed = s.cond.tex_seed;
+    if noise(i, j, seed ^ 0x717e) >= l.fraction {
+        return None;
+    }
+    let h = l.height_m * (0.3 + 0.7 * noise(i, j, seed ^ 0x0b0b));
+    let [r0, r1] = LITTER_REFLECTIVITY;
+    Some((h, r0 + (r1 - r0) * noise(i, j, seed ^ 0x5ca1)))
 }
 
 /// Simulate the 16 channels for a scene. The sensor sits at `mount_height_m + bounce` above the
@@ -66,6 +96,18 @@ fn reflectivity(s: &Scene, surface: Surface, albedo_obstacle: f32) -> f32 {
 /// x–z plane, rotated about x by the walker's roll.
 pub fn simulate_leddar(
     cfg: &LeddarConfig,
+    s: &Scene,
+    rng: &mut ChaCha8Rng,
+) -> (LeddarReading, LeddarTruth) {
+    simulate_leddar_unit(cfg, None, s, rng)
+}
+
+/// [`simulate_leddar`] for one drawn Leddar unit (domain variety): its range bias, its
+/// range noise growing at weak amplitudes, and echoes off the scene's vegetation and litter.
+/// `unit = None` is the fixed model.
+pub fn simulate_leddar_unit(
+    cfg: &LeddarConfig,
+    unit: Option<&LeddarUnit>,
     s: &Scene,
     rng: &mut ChaCha8Rng,
 ) -> (LeddarReading, LeddarTruth) {
@@ -79,6 +121,7 @@ pub fn simulate_leddar(
         surface: [Surface::Sky; N_CHANNELS],
         spurious: [false; N_CHANNELS],
         no_echo: [false; N_CHANNELS],
+        litter: [false; N_CHANNELS],
         sensor_height_m: h,
         depression_deg: [0.0; N_CHANNELS],
     };
@@ -97,7 +140,18 @@ pub fn simulate_leddar(
         truth.depression_deg[i] = dep;
         let (sa, ca) = dep.to_radians().sin_cos();
         let r = [ca, sa * sr, -sa * cr];
-        let hit = trace(s, o, r);
+        let mut hit = trace(s, o, r);
+        let mut litter_refl = None;
+        if unit.is_some()
+            && matches!(hit.surface, Surface::Pavement | Surface::CurbTop)
+            && let Some((lh, lr)) = litter_at(s, hit.p)
+        {
+            // The beam meets the top of the cover before the pavement.
+            hit.t = (hit.t - lh / (-r[2]).max(1e-3)).max(0.05);
+            hit.p[2] += lh;
+            litter_refl = Some(lr);
+            truth.litter[i] = true;
+        }
         truth.true_range_m[i] = hit.t;
         truth.surface[i] = hit.surface;
         // Draw every random number in a fixed order so one channel's outcome never shifts another's.
@@ -117,7 +171,7 @@ pub fn simulate_leddar(
             .obstacles
             .get(hit.obstacle as usize)
             .map_or(0.5, |o| o.albedo);
-        let refl = reflectivity(s, hit.surface, albedo);
+        let refl = litter_refl.unwrap_or_else(|| reflectivity(s, hit.surface, albedo));
         let amp = AMPLITUDE_SCALE * refl * hit.cos_inc.max(0.02) / (hit.t * hit.t).max(0.01)
             * (1.0 + 0.08 * n_amp).max(0.2);
         let mut p_drop = cfg.dropout_probability as f32;
@@ -133,8 +187,14 @@ pub fn simulate_leddar(
             truth.no_echo[i] = true;
             continue;
         }
-        let sigma = (cfg.range_noise_m as f32 + cfg.range_noise_per_m as f32 * hit.t) * sun;
-        distances[i] = Some((hit.t + sigma * n_range).max(0.01));
+        let mut sigma = (cfg.range_noise_m as f32 + cfg.range_noise_per_m as f32 * hit.t) * sun;
+        let mut offset = 0.0;
+        if let Some(u) = unit {
+            // Timing jitter of a weak echo grows as 1/sqrt(SNR).
+            sigma *= (u.weak_amplitude / amp.max(1e-3)).sqrt().max(1.0);
+            offset = u.range_offset_m;
+        }
+        distances[i] = Some((hit.t + offset + sigma * n_range).max(0.01));
         amplitudes[i] = amp;
     }
     (

@@ -16,16 +16,20 @@ pub mod error;
 pub mod leddar;
 pub mod scene;
 pub mod trace;
+pub mod variety;
 
 use curb_data::{Label, N_CHANNELS, Tags};
 use image::DynamicImage;
 
 pub use camera::{Camera, Scratch};
-pub use config::{CameraConfig, LeddarConfig, NegativeWeights, SceneConfig, SimConfig};
+pub use config::{
+    CameraConfig, LeddarConfig, NegativeWeights, SceneConfig, SimConfig, VarietyConfig,
+};
 pub use dataset::{SimSummary, check_out_dir, simulate};
 pub use error::{Error, Result};
 pub use leddar::{LeddarReading, LeddarTruth};
 pub use scene::{FramePlace, Light, Pavement, Scene, SceneKind, Surface};
+pub use variety::{SessionSetup, session_geometry, session_setup};
 
 /// Version of the scene model: raised whenever the same config and seed make different frames
 /// (2: poles and pedestrians stand clear of the walker's path). Caches of simulated data key on it.
@@ -53,8 +57,9 @@ pub struct FrameTruth {
     pub approach_deg: Option<f32>,
     /// Distance along the walking direction to a wall ahead, metres.
     pub wall_distance_m: Option<f32>,
-    /// Channels whose reported distance is not a point of the ground profile: spurious returns
-    /// plus hits on walls and obstacles (no-echo channels are not outliers).
+    /// Channels whose reported distance is not a point of the ground profile: spurious returns,
+    /// echoes off vegetation and litter, and hits on walls and obstacles (no-echo channels are
+    /// not outliers).
     pub outlier: [bool; N_CHANNELS],
     /// Per-channel Leddar truth (true ranges, surfaces hit, spurious, no-echo, sensor pose).
     pub leddar: LeddarTruth,
@@ -101,9 +106,15 @@ impl Simulator {
         &self.cfg
     }
 
-    /// The camera.
+    /// The camera (the configured one; with domain variety each walk has its own).
     pub fn camera(&self) -> &Camera {
         &self.camera
+    }
+
+    /// The Leddar mounting of walk `session` of the walks drawn from `seed` (the configured one
+    /// unless domain variety is on).
+    pub fn leddar_geometry(&self, seed: u64, session: u64) -> curb_data::LeddarGeometry {
+        variety::session_geometry(&self.cfg, seed, session)
     }
 
     /// Frame `index` of the walks drawn from `seed`, with the image.
@@ -130,16 +141,38 @@ impl Simulator {
         scratch: &mut Scratch,
         pixels: &mut Vec<u8>,
     ) -> SimFrame {
-        let (scene, mut rng) = scene::frame_scene(&self.cfg, seed, index);
-        let (leddar, lt) = leddar::simulate_leddar(&self.cfg.leddar, &scene, &mut rng);
-        if render {
-            self.camera.render(&scene, &mut rng, scratch, pixels);
-        }
+        let place = scene::place(&self.cfg, index);
+        let (scene, leddar, lt) = match variety::session_setup(&self.cfg, seed, place.session) {
+            None => {
+                let (scene, mut rng) = scene::frame_scene(&self.cfg, seed, index);
+                let (leddar, lt) = leddar::simulate_leddar(&self.cfg.leddar, &scene, &mut rng);
+                if render {
+                    self.camera.render(&scene, &mut rng, scratch, pixels);
+                }
+                (scene, leddar, lt)
+            }
+            Some(setup) => {
+                let cfg = setup.config(&self.cfg);
+                let (mut scene, mut rng) = scene::frame_scene(&cfg, seed, index);
+                scene.litter = setup.litter;
+                scene.wet_reflectivity = setup.wet_reflectivity;
+                let (leddar, lt) =
+                    leddar::simulate_leddar_unit(&cfg.leddar, Some(&setup.unit), &scene, &mut rng);
+                if render {
+                    let cam = scratch
+                        .take_camera(seed, place.session)
+                        .unwrap_or_else(|| Camera::with_look(&cfg.camera, setup.look));
+                    cam.render(&scene, &mut rng, scratch, pixels);
+                    scratch.put_camera(seed, place.session, cam);
+                }
+                (scene, leddar, lt)
+            }
+        };
         let truth = truth_of(&scene, lt);
         let tags = tags_of(&scene);
         SimFrame {
             index,
-            place: scene::place(&self.cfg, index),
+            place,
             label: scene.kind.label(),
             tags,
             image: None,
@@ -199,7 +232,8 @@ fn truth_of(s: &Scene, lt: LeddarTruth) -> FrameTruth {
     }
     for i in 0..N_CHANNELS {
         let l = &truth.leddar;
-        truth.outlier[i] = l.spurious[i] || (!l.no_echo[i] && !l.surface[i].is_ground());
+        truth.outlier[i] =
+            l.spurious[i] || (!l.no_echo[i] && (l.litter[i] || !l.surface[i].is_ground()));
     }
     truth
 }

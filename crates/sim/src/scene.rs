@@ -12,6 +12,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::config::SimConfig;
+use crate::variety::Litter;
+
+/// NIR reflectivity of wet ground relative to dry in the fixed model.
+pub const DRY_TO_WET: f32 = 0.5;
 
 /// What a scene segment shows; decides the label.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -310,6 +314,10 @@ pub struct Scene {
     pub blur_px: u32,
     /// Obstacle tag (`none`, `car`, `pole`, `pedestrian`, `wall`).
     pub obstacle_tag: &'static str,
+    /// Vegetation and litter on the pavement (none unless domain variety is on).
+    pub litter: Litter,
+    /// NIR reflectivity of wet ground relative to dry (0.5 unless domain variety is on).
+    pub wet_reflectivity: f32,
 }
 
 /// Where a frame sits in the walks.
@@ -818,6 +826,8 @@ pub fn frame_scene(cfg: &SimConfig, seed: u64, index: u64) -> (Scene, ChaCha8Rng
         roll_deg: roll,
         blur_px,
         obstacle_tag: seg.obstacle_tag,
+        litter: Litter::default(),
+        wet_reflectivity: DRY_TO_WET,
     };
     (scene, rng)
 }

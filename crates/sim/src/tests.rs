@@ -41,6 +41,8 @@ fn flat_scene() -> Scene {
         roll_deg: 0.0,
         blur_px: 0,
         obstacle_tag: "none",
+        litter: crate::variety::Litter::default(),
+        wet_reflectivity: crate::scene::DRY_TO_WET,
     }
 }
 
@@ -451,4 +453,173 @@ fn unpaired_streams_have_separate_sessions() {
     assert!(led.lines().skip(1).all(|l| l.contains(",led0")), "{led}");
     assert_eq!(cam.lines().count(), 17);
     assert_eq!(led.lines().count(), 17);
+}
+
+/// FNV-1a 64 over every file's relative path, a NUL and its bytes, in path order.
+fn fingerprint(dir: &Path) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for (rel, bytes) in read_all(dir) {
+        for b in rel.bytes().chain([0u8]).chain(bytes) {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    h
+}
+
+#[test]
+fn default_datasets_match_their_reference_fingerprints() {
+    // References made by the simulator before domain variety existed
+    // (`curbfuse simulate --frames 40 --seed 5` and `--frames 30 --seed 3 --unpaired`): with the
+    // switch off every byte of the dataset stays the same.
+    let dir = tempfile::tempdir().unwrap();
+    simulate(&SimConfig::default(), dir.path(), 40, 5, &mut |_| {}).unwrap();
+    assert_eq!(fingerprint(dir.path()), 0x8288_1c48_167c_dc5b);
+    let cfg = SimConfig {
+        unpaired: true,
+        ..SimConfig::default()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    simulate(&cfg, dir.path(), 30, 3, &mut |_| {}).unwrap();
+    assert_eq!(fingerprint(dir.path()), 0xf263_eeb4_ab3c_9507);
+}
+
+fn variety_cfg() -> SimConfig {
+    let mut cfg = SimConfig::default();
+    cfg.variety.enabled = true;
+    cfg.camera.width = 48;
+    cfg.camera.height = 48;
+    cfg.frames_per_session = 10;
+    cfg
+}
+
+#[test]
+fn variety_changes_the_sensors_not_the_scenes() {
+    let off = SimConfig {
+        variety: Default::default(),
+        ..variety_cfg()
+    };
+    let (a, b) = (
+        Simulator::new(off).unwrap(),
+        Simulator::new(variety_cfg()).unwrap(),
+    );
+    let mut heights = Vec::new();
+    let mut changed = 0;
+    for i in [0u64, 15, 25, 35] {
+        let (fa, fb) = (a.frame(9, i), b.frame(9, i));
+        assert_eq!(fa.scene.kind, fb.scene.kind);
+        assert_eq!(fa.scene.edge, fb.scene.edge);
+        assert_eq!(fa.label, fb.label);
+        changed += usize::from(fa.leddar.distances != fb.leddar.distances);
+        changed += usize::from(fa.image != fb.image);
+        let g = b.leddar_geometry(9, fb.place.session);
+        let v = &variety_cfg().variety;
+        assert!((v.leddar_height_m[0]..=v.leddar_height_m[1]).contains(&g.mount_height_m));
+        // The frame was simulated with the walk's mounting.
+        let bounce = f64::from(fb.truth.leddar.sensor_height_m) - g.mount_height_m;
+        assert!(
+            bounce.abs() <= variety_cfg().scene.height_jitter_m + 1e-6,
+            "{bounce}"
+        );
+        let pitch = f64::from(fb.truth.leddar.depression_deg[0]) - g.channel_depression_deg[0];
+        assert!(
+            pitch.abs() <= variety_cfg().scene.pitch_jitter_deg + 1e-4,
+            "{pitch}"
+        );
+        heights.push(g.mount_height_m);
+    }
+    assert_eq!(changed, 8, "every frame's Leddar and image differ");
+    heights.dedup();
+    assert_eq!(
+        heights.len(),
+        4,
+        "each walk draws its own mounting: {heights:?}"
+    );
+}
+
+#[test]
+fn variety_dataset_records_each_walks_mounting() {
+    let cfg = variety_cfg();
+    let dir = tempfile::tempdir().unwrap();
+    simulate(&cfg, dir.path(), 25, 4, &mut |_| {}).unwrap();
+    let ds = curb_data::Dataset::open(dir.path()).unwrap();
+    let sim = Simulator::new(cfg.clone()).unwrap();
+    assert_eq!(ds.meta.leddar_sessions.len(), 3);
+    for (s, e) in ds.meta.leddar_sessions.iter().enumerate() {
+        assert_eq!(e.session, format!("s{s:04}"));
+        assert_eq!(e.leddar, sim.leddar_geometry(4, s as u64));
+        assert_eq!(ds.geometry_for_session(Some(&e.session)), e.leddar);
+    }
+    assert_ne!(ds.meta.leddar_sessions[0], ds.meta.leddar_sessions[1]);
+    // Reproducible, and the switch is in simulate.toml.
+    let again = tempfile::tempdir().unwrap();
+    simulate(&cfg, again.path(), 25, 4, &mut |_| {}).unwrap();
+    assert_eq!(fingerprint(dir.path()), fingerprint(again.path()));
+    let prov = std::fs::read_to_string(dir.path().join("simulate.toml")).unwrap();
+    assert!(
+        prov.contains("[config.variety]") && prov.contains("enabled = true"),
+        "{prov}"
+    );
+}
+
+#[test]
+fn litter_echoes_lie_above_the_pavement_and_are_outliers() {
+    let cfg = clean_cfg();
+    let mut s = flat_scene();
+    s.litter = crate::variety::Litter {
+        fraction: 1.0,
+        height_m: 0.05,
+    };
+    let unit = crate::variety::LeddarUnit {
+        range_offset_m: 0.0,
+        weak_amplitude: 0.0,
+    };
+    let (r, t) =
+        crate::leddar::simulate_leddar_unit(&cfg.leddar, Some(&unit), &s, &mut frame_rng(1, 0));
+    let h = cfg.leddar.mount_height_m as f32;
+    let truth = crate::truth_of(&s, t);
+    for (i, a) in angles(&cfg).iter().enumerate() {
+        let z = h - r.distances[i].unwrap() * a.sin();
+        assert!(
+            (0.015 - 1e-4..=0.05 + 1e-4).contains(&z),
+            "channel {i}: {z}"
+        );
+        assert!(truth.leddar.litter[i] && truth.outlier[i]);
+    }
+    // Without a unit (the fixed model) the same scene has no litter echoes.
+    let (_, t) = simulate_leddar(&cfg.leddar, &s, &mut frame_rng(1, 0));
+    assert!(t.litter.iter().all(|b| !b));
+}
+
+#[test]
+fn weak_echoes_are_noisier_and_the_offset_biases_every_range() {
+    let mut cfg = clean_cfg();
+    cfg.leddar.range_noise_m = 0.01;
+    let s = flat_scene();
+    let spread = |weak: f32, offset: f32| {
+        let unit = crate::variety::LeddarUnit {
+            range_offset_m: offset,
+            weak_amplitude: weak,
+        };
+        let (mut sum, mut sq, mut n) = (0.0f64, 0.0f64, 0.0f64);
+        for k in 0..200 {
+            let (r, t) = crate::leddar::simulate_leddar_unit(
+                &cfg.leddar,
+                Some(&unit),
+                &s,
+                &mut frame_rng(2, k),
+            );
+            // The farthest channel (14°): the weakest echo.
+            let e = f64::from(r.distances[0].unwrap() - t.true_range_m[0]);
+            sum += e;
+            sq += e * e;
+            n += 1.0;
+        }
+        let mean = sum / n;
+        (mean, (sq / n - mean * mean).sqrt())
+    };
+    let (m0, sd0) = spread(0.0, 0.0);
+    let (m1, sd1) = spread(200.0, 0.03);
+    assert!(m0.abs() < 0.004 && (m1 - 0.03).abs() < 0.02, "{m0} {m1}");
+    assert!(sd1 > 2.0 * sd0, "weak-echo noise {sd1} vs {sd0}");
 }
