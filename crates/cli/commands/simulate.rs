@@ -24,6 +24,9 @@ pub(crate) struct Args {
     /// Write camera and Leddar as separate walks (own sessions and timestamps).
     #[arg(long)]
     pub(crate) unpaired: bool,
+    /// Domain variety: each walk draws its own camera and Leddar unit (`[variety]` ranges).
+    #[arg(long)]
+    pub(crate) variety: bool,
     /// Write into a non-empty directory (files of the same names are replaced).
     #[arg(long)]
     pub(crate) exist_ok: bool,
@@ -37,6 +40,9 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     let mut cfg = load_config(args.config.as_deref())?;
     if args.unpaired {
         cfg.unpaired = true;
+    }
+    if args.variety {
+        cfg.variety.enabled = true;
     }
     cfg.check().map_err(sim_error)?;
     if args.frames == 0 {

@@ -60,6 +60,15 @@ use crate::error::{Error, Result};
 /// | `step_gain` | 1.0 | a drop must lower the ground model's truncated cost by this many capped residuals (t_d·σn)² over a single pavement line | ≥ 0 |
 /// | `pitch_sd_deg` | 2.0 | spread of the walker's pitch: prior on the common slope of the ground-model lines (regularises frames with few returns on one side) | > 0 |
 /// | `ground_check_m` | 0.15 | the profile at the nearest return must be within this of z = 0 (paper eq. 16), else the frame is implausible and its geometric features are missing | > 0 |
+/// | `range_noise_m` | 0.01 | range noise std of an echo at 0 m (the heteroscedastic noise model: a return at range d has height std √(σn² + (σr(d)·sin a)²), σr(d) = `range_noise_m` + `range_noise_per_m`·d) | ≥ 0 |
+/// | `range_noise_per_m` | 0.006 | growth of the range noise std per metre of range | ≥ 0 |
+/// | `weak_amplitude` | 10 | amplitude (sensor units) below which an echo's range noise grows as √(`weak_amplitude` / a); used when amplitudes are given ([`FeatureExtractor::analyse_with_amplitudes`]) | ≥ 0 |
+/// | `step_z` | 3.0 | a drop must be this many standard deviations deep: h ≥ `step_z`·σh, σh from the parallel-line fit with the per-return noise model (plus `step_sd_floor_m`) | ≥ 0 |
+/// | `step_sd_floor_m` | 0.005 | systematic part of σh (range bias of ±5 cm bends the ground by a few mm over the fan; litter) | ≥ 0 |
+/// | `step_min_pavement` | 1 | pavement returns (iGPR inliers before the edge) a drop needs | ≥ 1 |
+/// | `step_walker_points` | 3 | with fewer pavement returns, a drop's pavement line must also be the nearer one to the walker's ground: c ≤ h/3 at x = 0 | ≥ 0 |
+/// | `noise_scale_min` | 0.5 | the frame's residuals may shrink the noise model's σ to this fraction of it, no further | > 0 |
+/// | `noise_prior_dof` | 4 | pseudo-degrees of freedom of the noise model when the frame's own residuals rescale σh (conjugate prior on the noise variance) | > 0 |
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LeddarParams {
@@ -91,6 +100,24 @@ pub struct LeddarParams {
     pub pitch_sd_deg: f64,
     /// Plausibility bound of the profile at the nearest return, metres.
     pub ground_check_m: f64,
+    /// Range noise std at 0 m, metres.
+    pub range_noise_m: f64,
+    /// Range noise std growth per metre of range.
+    pub range_noise_per_m: f64,
+    /// Amplitude below which range noise grows as sqrt(weak / amplitude), sensor units.
+    pub weak_amplitude: f64,
+    /// Significance a drop needs, in standard deviations of its height.
+    pub step_z: f64,
+    /// Systematic floor of the drop height's standard deviation, metres.
+    pub step_sd_floor_m: f64,
+    /// Pavement returns a drop needs.
+    pub step_min_pavement: usize,
+    /// Pavement returns from which a drop needs no walker-level check.
+    pub step_walker_points: usize,
+    /// Pseudo-degrees of freedom of the noise model against the frame's residuals.
+    pub noise_prior_dof: f64,
+    /// Smallest fraction of the noise model's σ the frame's residuals may scale it to.
+    pub noise_scale_min: f64,
 }
 
 impl Default for LeddarParams {
@@ -110,6 +137,15 @@ impl Default for LeddarParams {
             step_gain: 1.0,
             pitch_sd_deg: 2.0,
             ground_check_m: 0.15,
+            range_noise_m: 0.01,
+            range_noise_per_m: 0.006,
+            weak_amplitude: 10.0,
+            step_z: 3.0,
+            step_sd_floor_m: 0.005,
+            step_min_pavement: 1,
+            step_walker_points: 3,
+            noise_prior_dof: 4.0,
+            noise_scale_min: 0.5,
         }
     }
 }
@@ -324,10 +360,26 @@ impl FeatureExtractor {
             ("pitch_sd_deg", params.pitch_sd_deg),
             ("single_return_drop_m", params.single_return_drop_m),
             ("t_d_above", params.t_d_above),
+            ("noise_prior_dof", params.noise_prior_dof),
+            ("noise_scale_min", params.noise_scale_min),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(bad(name, v, "must be finite and > 0"));
             }
+        }
+        for (name, v) in [
+            ("range_noise_m", params.range_noise_m),
+            ("range_noise_per_m", params.range_noise_per_m),
+            ("step_z", params.step_z),
+            ("weak_amplitude", params.weak_amplitude),
+            ("step_sd_floor_m", params.step_sd_floor_m),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(name, v, "must be finite and >= 0"));
+            }
+        }
+        if params.step_min_pavement == 0 {
+            return Err(bad("step_min_pavement", 0.0, "must be >= 1"));
         }
         if !(params.step_gain.is_finite() && params.step_gain >= 0.0) {
             return Err(bad(
@@ -425,6 +477,17 @@ impl FeatureExtractor {
 
     /// Points, fit, residuals and features of one frame.
     pub fn analyse(&self, d: &LeddarDistances) -> Result<LeddarAnalysis> {
+        self.analyse_with_amplitudes(d, None)
+    }
+
+    /// [`FeatureExtractor::analyse`] with the echoes' amplitudes (a01..a16, sensor units) when
+    /// the recording has them: a weak echo's range noise grows as √(`weak_amplitude` / a), the
+    /// timing jitter of a time-of-flight echo scaling with 1/√SNR.
+    pub fn analyse_with_amplitudes(
+        &self,
+        d: &LeddarDistances,
+        amplitudes: Option<&[f32; N_CHANNELS]>,
+    ) -> Result<LeddarAnalysis> {
         let mut points = Vec::with_capacity(N_CHANNELS);
         let n_no_echo = self.points_into(d, &mut points)?;
         let done = |features| LeddarAnalysis {
@@ -448,6 +511,12 @@ impl FeatureExtractor {
         }
         let (x, z) = (&xa[..n], &za[..n]);
         let p = &self.params;
+        let mut sd = [0.0; N_CHANNELS];
+        for (i, pt) in points.iter().enumerate() {
+            let amp = amplitudes.map(|a| f64::from(a[pt.channel]));
+            sd[i] = self.height_sd(pt.channel, pt.x_m, amp);
+        }
+        let sd = &sd[..n];
         // 1. Ground model: the pavement line, and a parallel lower line beyond a drop.
         let ground = self.ground_model(x, z);
         // 2. iGPR on the heights above that model: the GP follows what the lines miss and
@@ -539,15 +608,17 @@ impl FeatureExtractor {
         if ground.split.is_finite()
             && !pave.is_empty()
             && !low.is_empty()
-            && let Some((h, dist, s)) = self.drop_geometry(x, z, &pave, &low)
-            && h >= p.step_min_m
-            && self.enough_low(low.len(), h)
+            && pave.len() >= p.step_min_pavement
+            && let Some(d) = self.drop_geometry(x, z, sd, &pave, &low)
+            && d.height_m >= p.step_min_m
+            && self.enough_low(low.len(), d.height_m)
+            && self.significant(&d, pave.len())
         {
             drop = true;
             step_detected = Some(true);
-            step_height_m = Some(h);
-            step_distance_m = Some(dist);
-            slope = Some(s);
+            step_height_m = Some(d.height_m);
+            step_distance_m = Some(d.distance_m);
+            slope = Some(d.slope);
         }
         if !drop && x_in_max.is_finite() {
             // A rise: outlying returns beyond the last pavement return, at least step_min_m
@@ -743,6 +814,31 @@ impl FeatureExtractor {
         sn2 / p.pitch_sd_deg.to_radians().tan().powi(2).max(1e-18)
     }
 
+    /// The significance test of a drop: at least `step_z` standard deviations deep (σh from the
+    /// fit, `step_sd_floor_m` added in quadrature); and, seen by fewer than
+    /// `step_walker_points` pavement returns, its pavement line must be the one nearer the
+    /// walker's own ground (z = 0 at x = 0): c ≤ h/3. Vegetation, litter or a spurious echo in
+    /// front of flat pavement otherwise passes for a short pavement with a drop behind it.
+    fn significant(&self, d: &DropFit, n_pave: usize) -> bool {
+        let p = &self.params;
+        d.height_m >= p.step_z * d.height_sd_m.hypot(p.step_sd_floor_m)
+            && (n_pave >= p.step_walker_points || d.pavement_at_walker_m <= d.height_m / 3.0)
+    }
+
+    /// Height standard deviation of a return of channel `c` at forward distance `x`, metres:
+    /// the GP's σn and the range noise σr(d) = `range_noise_m` + `range_noise_per_m`·d along
+    /// the beam (times √(`weak_amplitude` / a) for a weak echo of known amplitude a), whose
+    /// vertical part is σr·sin a.
+    fn height_sd(&self, c: usize, x: f64, amplitude: Option<f64>) -> f64 {
+        let p = &self.params;
+        let d = x / self.cos[c].max(1e-9);
+        let weak = amplitude
+            .filter(|a| a.is_finite() && *a > 0.0)
+            .map_or(1.0, |a| (p.weak_amplitude / a).sqrt().max(1.0));
+        let sr = (p.range_noise_m + p.range_noise_per_m * d) * weak * self.sin[c];
+        p.theta.sigma_n.hypot(sr)
+    }
+
     /// Whether `n_low` returns on the lower line of a drop `h` deep make a step:
     /// `step_min_points` of them, or a single one at least `single_return_drop_m` deep (nothing
     /// puts a real return that far below the pavement but lower ground: spurious echoes are
@@ -758,24 +854,49 @@ impl FeatureExtractor {
     /// z = c + s·x − h (least squares; slope prior `pitch_sd_deg` against σn). The drop is the
     /// perpendicular offset h·cos δ, δ = atan s; the edge lies midway between the last pavement
     /// return and where the ray to the first lower return crossed the pavement line, both
-    /// measured along the pitch-corrected ground. `None` for degenerate normal equations.
+    /// measured along the pitch-corrected ground. The standard deviation of h comes from the
+    /// weighted normal equations under the per-return noise `sd` (same slope prior), scaled
+    /// by the frame's own residual noise level. `None` for degenerate normal equations.
     fn drop_geometry(
         &self,
         x: &[f64],
         z: &[f64],
+        sd: &[f64],
         pave: &[usize],
         low: &[usize],
-    ) -> Option<(f64, f64, f64)> {
+    ) -> Option<DropFit> {
         let lam_s = self.slope_ridge();
         let mut a = [[0.0; 3]; 3];
         let mut b = [0.0; 3];
+        let mut aw = [[0.0; 3]; 3];
+        let mut bw = [0.0; 3];
         for (set, lower) in [(pave, 0.0), (low, -1.0)] {
             for &i in set {
                 add_normal_row(&mut a, &mut b, [1.0, x[i], lower], z[i]);
+                let w = 1.0 / sd[i].max(1e-6);
+                add_normal_row(&mut aw, &mut bw, [w, w * x[i], w * lower], w * z[i]);
             }
         }
         a[1][1] += lam_s;
+        let sn2 = self.params.theta.sigma_n.powi(2);
+        aw[1][1] += lam_s / sn2;
         let [c, s, h] = solve3(a, b)?;
+        let var_h = solve3(aw, [0.0, 0.0, 1.0])?[2];
+        // Noise scale of this frame relative to the model: the normalised residuals' variance,
+        // with `noise_prior_dof` pseudo-observations at 1 (few returns say little about it),
+        // shrinking the model's σ to `noise_scale_min` of it at most (strong near echoes must
+        // not vouch for weak far ones).
+        let mut chi2 = 0.0;
+        for (set, lower) in [(pave, 0.0), (low, 1.0)] {
+            for &i in set {
+                let r = z[i] - (c + s * x[i] - lower * h);
+                chi2 += (r / sd[i].max(1e-6)).powi(2);
+            }
+        }
+        let nu0 = self.params.noise_prior_dof;
+        let dof = (pave.len() + low.len()).saturating_sub(3) as f64;
+        let scale2 =
+            ((nu0 + chi2) / (nu0 + dof).max(1e-9)).max(self.params.noise_scale_min.powi(2));
         let first = low.iter().copied().min_by(|&a, &b| x[a].total_cmp(&x[b]))?;
         let (sd, cd) = s.atan().sin_cos();
         let h0 = self.height;
@@ -795,8 +916,29 @@ impl FeatureExtractor {
             x_low
         };
         let (lo, hi) = (x_last.min(x_low), x_last.max(x_low));
-        Some((h * cd, 0.5 * (x_last + cross.clamp(lo, hi)), s))
+        Some(DropFit {
+            height_m: h * cd,
+            distance_m: 0.5 * (x_last + cross.clamp(lo, hi)),
+            slope: s,
+            pavement_at_walker_m: c,
+            height_sd_m: (var_h.max(0.0) * scale2).sqrt() * cd,
+        })
     }
+}
+
+/// The two parallel lines of a drop, as [`FeatureExtractor`] measures it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct DropFit {
+    /// Drop, metres (perpendicular to the pitched ground).
+    height_m: f64,
+    /// Forward distance of the edge, metres.
+    distance_m: f64,
+    /// Common slope dz/dx.
+    slope: f64,
+    /// Height of the pavement line at the walker (x = 0), metres.
+    pavement_at_walker_m: f64,
+    /// Standard deviation of `height_m`, metres.
+    height_sd_m: f64,
 }
 
 /// A frame's ground model in the nominal sensor frame (x forward, z above the nominal

@@ -4,7 +4,9 @@
 //!
 //! A step counts when the true drop is at least [`MIN_STEP_M`] and its edge lies inside the
 //! beams' footprint on flat ground (an edge outside it cannot be seen); a frame counts as
-//! edge-free when no edge is in the footprint and no wall stands within 0.3 m beyond it.
+//! edge-free when no edge is in the footprint, no beam met the ground beyond an edge (the
+//! walker's pitch tilts the fan past the footprint) or a wall or obstacle, and no wall stands
+//! within 0.3 m beyond the footprint.
 use curb_data::{LeddarDistances, LeddarGeometry, N_CHANNELS};
 use curb_gp::robust::median;
 
@@ -24,6 +26,11 @@ pub struct ChannelTruth {
     pub depression_deg: f64,
     /// The beam hit the pavement the walker is on.
     pub pavement: bool,
+    /// The beam met the ground beyond an edge with a drop (the road below a curb, a lower
+    /// pavement).
+    pub beyond_edge: bool,
+    /// The beam met a wall or an obstacle (car, pole, pedestrian) rather than the ground.
+    pub obstacle: bool,
 }
 
 /// What is known about one frame.
@@ -114,19 +121,26 @@ impl Scorer {
     /// A scorer for frames of a sensor with this geometry (its footprint on flat ground decides
     /// which edges are in view).
     pub fn new(geometry: &LeddarGeometry) -> Self {
+        let mut s = Scorer {
+            foot_min_m: 0.0,
+            foot_max_m: 0.0,
+            dh: Vec::new(),
+            dd: Vec::new(),
+            acc: Accuracy::default(),
+        };
+        s.set_geometry(geometry);
+        s
+    }
+
+    /// Score the next frames as seen by a sensor with this geometry (datasets whose sessions
+    /// were recorded with the sensor mounted otherwise).
+    pub fn set_geometry(&mut self, geometry: &LeddarGeometry) {
         let h = geometry.mount_height_m;
-        let (foot_min_m, foot_max_m) = geometry
+        (self.foot_min_m, self.foot_max_m) = geometry
             .channel_depression_deg
             .iter()
             .map(|a| h / a.to_radians().tan())
             .fold((f64::INFINITY, 0.0f64), |(a, b), v| (a.min(v), b.max(v)));
-        Scorer {
-            foot_min_m,
-            foot_max_m,
-            dh: Vec::new(),
-            dd: Vec::new(),
-            acc: Accuracy::default(),
-        }
     }
 
     /// The nearest and farthest forward distance the beams reach on flat ground, metres.
@@ -158,7 +172,10 @@ impl Scorer {
                     self.dd.push((ed - td).abs());
                 }
             }
-        } else if !visible && t.wall_distance_m.is_none_or(|w| w > fmax + 0.3) {
+        } else if !visible
+            && !t.channels.iter().any(|c| c.beyond_edge || c.obstacle)
+            && t.wall_distance_m.is_none_or(|w| w > fmax + 0.3)
+        {
             acc.flat_frames += 1;
             if det {
                 acc.false_step_frames += 1;
@@ -222,6 +239,8 @@ mod tests {
                 true_range_m: r,
                 depression_deg: *a,
                 pavement: !beyond,
+                beyond_edge: beyond && drop_m > 0.0,
+                obstacle: false,
             };
         }
         (d, t)
@@ -265,7 +284,14 @@ mod tests {
         walled.1.wall_distance_m = Some(hi + 0.1);
         // A 2 cm drop in view: neither a step frame nor edge-free.
         let small = frame(&g, 0.5 * (lo + hi), 0.02);
-        let a = score(&[far, walled, small])?;
+        // An edge just past the footprint that the farthest beam still meets (walker pitched
+        // up): not edge-free either.
+        let mut seen = frame(&g, hi + 0.1, 0.12);
+        seen.1.channels[0].beyond_edge = true;
+        // Flat pavement but a beam on a parked car: not edge-free.
+        let mut blocked = frame(&g, hi + 2.0, 0.12);
+        blocked.1.channels[0].obstacle = true;
+        let a = score(&[far, walled, small, seen, blocked])?;
         assert_eq!(
             (a.step_frames, a.flat_frames, a.false_step_frames),
             (0, 1, 0)

@@ -258,3 +258,67 @@ fn the_test_above_the_profile_is_stricter_than_below() -> R {
     assert_eq!(a.features.step_detected, Some(false));
     Ok(())
 }
+
+/// The parameters without the drop's significance test (every drop the ground model finds
+/// counts), to show what the test rejects.
+fn untested() -> LeddarParams {
+    LeddarParams {
+        step_z: 0.0,
+        step_walker_points: 0,
+        ..LeddarParams::default()
+    }
+}
+
+/// Move the echo of channel `c` to a point `dz` higher on the same beam (litter, a weak far
+/// echo's noise when negative).
+fn lift(g: &LeddarGeometry, d: &mut LeddarDistances, c: usize, dz: f64) {
+    let s = g.channel_depression_deg[c].to_radians().sin();
+    if let Some(v) = d[c] {
+        d[c] = Some((f64::from(v) - dz / s) as f32);
+    }
+}
+
+#[test]
+fn litter_in_front_of_flat_pavement_is_no_drop() -> R {
+    let g = LeddarGeometry::default();
+    let mut d = frame(&g, 10.0, 0.0, 0.004);
+    // Vegetation 6 cm high under the two nearest beams (channels 15 and 16).
+    lift(&g, &mut d, 14, 0.06);
+    lift(&g, &mut d, 15, 0.06);
+    let old = FeatureExtractor::new(&g, untested())?.features(&d)?;
+    assert_eq!(
+        old.step_detected,
+        Some(true),
+        "the untested fit calls it a drop"
+    );
+    let f = extractor(&g)?.features(&d)?;
+    assert_eq!(f.step_detected, Some(false), "{f:?}");
+    // A real 8 cm drop just past the two nearest returns is still found.
+    let edge = g.mount_height_m / 41f64.to_radians().tan();
+    let f = extractor(&g)?.features(&frame(&g, edge, 0.08, 0.004))?;
+    assert_eq!(f.step_detected, Some(true), "{f:?}");
+    Ok(())
+}
+
+#[test]
+fn a_weak_far_echo_low_by_its_noise_is_no_drop() -> R {
+    let g = LeddarGeometry::default();
+    let mut d = frame(&g, 10.0, 0.0, 0.004);
+    // The two farthest echoes (14°, 16°), 5 cm low: a drop when they are strong, within the
+    // range noise of echoes this weak (about 1.5 σ of it seen from above).
+    lift(&g, &mut d, 0, -0.05);
+    lift(&g, &mut d, 1, -0.05);
+    let mut amps = [100.0f32; 16];
+    amps[0] = 0.2;
+    amps[1] = 0.2;
+    let strong = extractor(&g)?.analyse_with_amplitudes(&d, Some(&[100.0; 16]))?;
+    assert_eq!(strong.features.step_detected, Some(true));
+    assert_eq!(extractor(&g)?.features(&d)?, strong.features);
+    let a = extractor(&g)?.analyse_with_amplitudes(&d, Some(&amps))?;
+    assert_eq!(a.features.step_detected, Some(false), "{:?}", a.features);
+    // The same two echoes 12 cm low are a drop whatever their amplitude.
+    let edge = g.mount_height_m / 17f64.to_radians().tan();
+    let a = extractor(&g)?.analyse_with_amplitudes(&frame(&g, edge, 0.12, 0.004), Some(&amps))?;
+    assert_eq!(a.features.step_detected, Some(true), "{:?}", a.features);
+    Ok(())
+}

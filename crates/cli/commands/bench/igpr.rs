@@ -1,5 +1,8 @@
 //! `curbfuse bench igpr`: accuracy of the Leddar iGPR features on simulated frames (the
-//! simulator knows the true step and which returns are spurious) and timings: µs per frame of
+//! simulator knows the true step and which returns are spurious), one row per noise setting
+//! (the configured sensors, and domain variety: each walk its own Leddar mounting, range bias,
+//! noise growing with range and at weak echoes, dropouts, spurious echoes and litter), each
+//! walk scored with its own mounting geometry; and timings: µs per frame of
 //! features at fixed θ, and exact GP fit + predict at N = 500 (the problem bench/gp_bench.py
 //! times with scikit-learn / numpy on the same machine).
 use std::path::PathBuf;
@@ -25,7 +28,8 @@ pub(crate) struct Args {
     #[arg(long)]
     pub(crate) config: Option<PathBuf>,
     /// Spurious-return probability per channel for the outlier-recall run (overrides the
-    /// config's `leddar.spurious_probability`, so enough outliers are injected to measure).
+    /// config's `leddar.spurious_probability`, so enough outliers are injected to measure;
+    /// the variety setting draws its own per walk).
     #[arg(long, default_value_t = 0.03)]
     pub(crate) spurious: f64,
     /// iGPR/feature parameters (TOML, `LeddarParams`).
@@ -34,28 +38,51 @@ pub(crate) struct Args {
     /// Points of the GP timing problem.
     #[arg(long, default_value_t = 500)]
     pub(crate) gp_n: usize,
+    /// Noise settings to measure: the configured sensors, domain variety (each walk its own
+    /// Leddar mounting and noise model, `[variety]` ranges), or both.
+    #[arg(long, value_enum, default_value_t = Noise::Both)]
+    pub(crate) noise: Noise,
+    /// Leave the echoes' amplitudes out of the per-return noise model (distances only, as
+    /// for a recording without a01..a16).
+    #[arg(long)]
+    pub(crate) no_amplitudes: bool,
     /// Write the results as JSON here too.
     #[arg(long)]
     pub(crate) json: Option<PathBuf>,
 }
 
-/// What `bench igpr` measured.
+/// Which noise settings `bench igpr` measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(crate) enum Noise {
+    /// The configured sensors (domain variety off).
+    Default,
+    /// Domain variety on: every walk draws its own Leddar mounting and noise model.
+    Variety,
+    /// Both, one row each.
+    Both,
+}
+
+/// The accuracy of the features under one noise setting.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub(crate) struct BenchIgprResult {
-    /// Frames evaluated.
-    pub(crate) frames: u64,
+pub(crate) struct NoiseRow {
+    /// `default` or `variety`.
+    pub(crate) noise: &'static str,
     /// Frames with a true drop ≥ 5 cm whose edge lies inside the beams' footprint.
     pub(crate) step_frames: usize,
     /// Of those, frames where a step was detected.
     pub(crate) step_detected: usize,
+    /// `step_detected / step_frames`.
+    pub(crate) detection_rate: Option<f64>,
     /// Median |estimated − true| step height over detected step frames, metres.
     pub(crate) median_step_height_error_m: Option<f64>,
     /// Median |estimated − true| step distance over detected step frames, metres.
     pub(crate) median_step_distance_error_m: Option<f64>,
-    /// Frames without a true edge ahead in the footprint on which a step was reported.
+    /// Edge-free frames (no edge, wall or obstacle in view) on which a step was reported.
     pub(crate) false_step_frames: usize,
-    /// Frames without a true edge in the footprint.
+    /// Edge-free frames.
     pub(crate) flat_frames: usize,
+    /// `false_step_frames / flat_frames`.
+    pub(crate) false_step_rate: Option<f64>,
     /// Spurious returns (simulator truth) among returns of fitted frames.
     pub(crate) spurious_returns: usize,
     /// Fraction of them classified as outliers by iGPR.
@@ -64,11 +91,22 @@ pub(crate) struct BenchIgprResult {
     pub(crate) spurious_returns_off_ground: usize,
     /// Outlier recall over those.
     pub(crate) outlier_recall_off_ground: Option<f64>,
-    /// Pavement returns (ground truth pavement under the walker) wrongly called outliers.
+    /// Bare-pavement returns wrongly called outliers.
     pub(crate) pavement_false_outlier_rate: Option<f64>,
     /// Frames whose features were (partly) undefined.
     pub(crate) undefined_frames: usize,
-    /// Mean µs per frame of feature extraction (fixed θ, one thread).
+}
+
+/// What `bench igpr` measured.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub(crate) struct BenchIgprResult {
+    /// Frames evaluated per noise setting.
+    pub(crate) frames: u64,
+    /// Whether the echoes' amplitudes fed the per-return noise model.
+    pub(crate) amplitudes: bool,
+    /// One row per noise setting.
+    pub(crate) rows: Vec<NoiseRow>,
+    /// Mean µs per frame of feature extraction (fixed θ, one thread, default noise).
     pub(crate) us_per_frame: f64,
     /// GP problem size.
     pub(crate) gp_n: usize,
@@ -119,7 +157,16 @@ fn truth_of(t: &curb_sim::FrameTruth) -> FrameTruth {
             spurious: lt.spurious[c],
             true_range_m: f64::from(lt.true_range_m[c]),
             depression_deg: f64::from(lt.depression_deg[c]),
-            pavement: lt.surface[c] == curb_sim::Surface::Pavement,
+            pavement: lt.surface[c] == curb_sim::Surface::Pavement && !lt.litter[c],
+            beyond_edge: !lt.no_echo[c]
+                && matches!(
+                    lt.surface[c],
+                    curb_sim::Surface::Road | curb_sim::Surface::LowerPavement
+                ),
+            obstacle: !lt.no_echo[c]
+                && !lt.spurious[c]
+                && lt.surface[c] != curb_sim::Surface::Sky
+                && !lt.surface[c].is_ground(),
         };
     }
     out
@@ -135,6 +182,51 @@ fn time_ms<T>(reps: usize, mut f: impl FnMut() -> anyhow::Result<T>) -> anyhow::
     Ok(median(&t))
 }
 
+/// Score the features on `frames` frames of `cfg` (each walk with its own Leddar geometry).
+fn score_setting(
+    cfg: &curb_sim::SimConfig,
+    args: &Args,
+    params: &LeddarParams,
+    name: &'static str,
+) -> anyhow::Result<NoiseRow> {
+    let sim = Simulator::new(cfg.clone()).map_err(sim_error)?;
+    let mut scorer = Scorer::new(&cfg.leddar.geometry());
+    let mut scratch = curb_sim::Scratch::default();
+    let mut pixels = Vec::new();
+    let mut walk: Option<(u64, FeatureExtractor)> = None;
+    for i in 0..args.frames {
+        let f = sim.frame_parts(args.seed, i, false, &mut scratch, &mut pixels);
+        let session = f.place.session;
+        if walk.as_ref().is_none_or(|(s, _)| *s != session) {
+            let g = sim.leddar_geometry(args.seed, session);
+            scorer.set_geometry(&g);
+            walk = Some((session, FeatureExtractor::new(&g, params.clone())?));
+        }
+        let Some((_, ex)) = &walk else { continue };
+        let amps = (!args.no_amplitudes).then_some(&f.leddar.amplitudes);
+        let a = ex.analyse_with_amplitudes(&f.leddar.distances, amps)?;
+        scorer.add(&a, &f.leddar.distances, &truth_of(&f.truth));
+    }
+    let acc = scorer.finish();
+    Ok(NoiseRow {
+        noise: name,
+        step_frames: acc.step_frames,
+        step_detected: acc.step_detected,
+        detection_rate: acc.detection_rate(),
+        median_step_height_error_m: acc.median_step_height_error_m,
+        median_step_distance_error_m: acc.median_step_distance_error_m,
+        false_step_frames: acc.false_step_frames,
+        flat_frames: acc.flat_frames,
+        false_step_rate: curb_igpr::score::ratio(acc.false_step_frames, acc.flat_frames),
+        spurious_returns: acc.spurious_returns,
+        outlier_recall: acc.outlier_recall(),
+        spurious_returns_off_ground: acc.spurious_returns_off_ground,
+        outlier_recall_off_ground: acc.outlier_recall_off_ground(),
+        pavement_false_outlier_rate: acc.pavement_false_outlier_rate(),
+        undefined_frames: acc.undefined_frames,
+    })
+}
+
 /// Run the benchmark; prints a summary and returns the numbers.
 pub(crate) fn bench_igpr(args: &Args) -> anyhow::Result<BenchIgprResult> {
     let mut cfg = load_config(args.config.as_deref())?;
@@ -143,33 +235,41 @@ pub(crate) fn bench_igpr(args: &Args) -> anyhow::Result<BenchIgprResult> {
         Some(p) => read_params(p)?,
         None => LeddarParams::default(),
     };
-    let sim = Simulator::new(cfg.clone()).map_err(sim_error)?;
-    let geom = cfg.leddar.geometry();
-    let ex = FeatureExtractor::new(&geom, params)?;
+    let mut fixed_cfg = cfg.clone();
+    fixed_cfg.variety.enabled = false;
+    let mut varied_cfg = cfg;
+    varied_cfg.variety.enabled = true;
 
-    let mut frames = Vec::with_capacity(args.frames as usize);
+    // Timing: features only, one thread, default noise, best of 3 passes.
+    let sim = Simulator::new(fixed_cfg.clone()).map_err(sim_error)?;
+    let ex = FeatureExtractor::new(&fixed_cfg.leddar.geometry(), params.clone())?;
     let mut scratch = curb_sim::Scratch::default();
     let mut pixels = Vec::new();
-    for i in 0..args.frames {
-        frames.push(sim.frame_parts(args.seed, i, false, &mut scratch, &mut pixels));
-    }
-    // Timing: features only, one thread, all frames, best of 3 passes.
+    let frames: Vec<_> = (0..args.frames)
+        .map(|i| {
+            sim.frame_parts(args.seed, i, false, &mut scratch, &mut pixels)
+                .leddar
+        })
+        .collect();
     let mut best = f64::INFINITY;
     for _ in 0..3 {
         let t0 = Instant::now();
         for f in &frames {
-            std::hint::black_box(ex.features(&f.leddar.distances)?);
+            let amps = (!args.no_amplitudes).then_some(&f.amplitudes);
+            std::hint::black_box(ex.analyse_with_amplitudes(&f.distances, amps)?.features);
         }
         best = best.min(t0.elapsed().as_secs_f64());
     }
     let us_per_frame = 1e6 * best / frames.len().max(1) as f64;
+    drop(frames);
 
-    let mut scorer = Scorer::new(&geom);
-    for f in &frames {
-        let a = ex.analyse(&f.leddar.distances)?;
-        scorer.add(&a, &f.leddar.distances, &truth_of(&f.truth));
+    let mut rows = Vec::new();
+    if args.noise != Noise::Variety {
+        rows.push(score_setting(&fixed_cfg, args, &params, "default")?);
     }
-    let acc = scorer.finish();
+    if args.noise != Noise::Default {
+        rows.push(score_setting(&varied_cfg, args, &params, "variety")?);
+    }
 
     // GP timings on the shared N-point problem.
     let (x, y, xs) = gp_problem(args.gp_n);
@@ -194,18 +294,8 @@ pub(crate) fn bench_igpr(args: &Args) -> anyhow::Result<BenchIgprResult> {
 
     let r = BenchIgprResult {
         frames: args.frames,
-        step_frames: acc.step_frames,
-        step_detected: acc.step_detected,
-        median_step_height_error_m: acc.median_step_height_error_m,
-        median_step_distance_error_m: acc.median_step_distance_error_m,
-        false_step_frames: acc.false_step_frames,
-        flat_frames: acc.flat_frames,
-        spurious_returns: acc.spurious_returns,
-        outlier_recall: acc.outlier_recall(),
-        spurious_returns_off_ground: acc.spurious_returns_off_ground,
-        outlier_recall_off_ground: acc.outlier_recall_off_ground(),
-        pavement_false_outlier_rate: acc.pavement_false_outlier_rate(),
-        undefined_frames: acc.undefined_frames,
+        amplitudes: !args.no_amplitudes,
+        rows,
         us_per_frame,
         gp_n: args.gp_n,
         gp_fit_predict_ms,
@@ -218,36 +308,53 @@ pub(crate) fn bench_igpr(args: &Args) -> anyhow::Result<BenchIgprResult> {
     let cm = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{:.1} cm", 100.0 * v));
     let pc = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{:.1} %", 100.0 * v));
     outln!(
-        "bench igpr: {} simulated frames (seed {}, spurious p {})",
+        "bench igpr: {} simulated frames per noise setting (seed {}; spurious p {} with the default noise, drawn per walk with variety; amplitudes {})",
         r.frames,
         args.seed,
-        args.spurious
+        args.spurious,
+        if r.amplitudes { "used" } else { "not used" }
     )?;
     outln!(
-        "  steps >= 5 cm in view: {} frames, detected {} ({}); median |dh| {} (goal <= 1.5 cm), median |dd| {} (goal <= 10 cm)",
-        r.step_frames,
-        r.step_detected,
-        pc(acc.detection_rate()),
-        cm(r.median_step_height_error_m),
-        cm(r.median_step_distance_error_m)
+        "  {:<8} {:>6} {:>15} {:>8} {:>8} {:>20} {:>16} {:>10}",
+        "noise",
+        "steps",
+        "detected",
+        "|dh|",
+        "|dd|",
+        "false steps",
+        "outlier recall",
+        "pave f.o."
     )?;
+    for w in &r.rows {
+        outln!(
+            "  {:<8} {:>6} {:>15} {:>8} {:>8} {:>20} {:>16} {:>10}",
+            w.noise,
+            w.step_frames,
+            format!("{} ({})", w.step_detected, pc(w.detection_rate)),
+            cm(w.median_step_height_error_m),
+            cm(w.median_step_distance_error_m),
+            format!(
+                "{} of {} ({})",
+                w.false_step_frames,
+                w.flat_frames,
+                pc(w.false_step_rate)
+            ),
+            format!("{} of {}", pc(w.outlier_recall), w.spurious_returns),
+            pc(w.pavement_false_outlier_rate)
+        )?;
+    }
     outln!(
-        "  false steps: {} of {} frames without an edge in view",
-        r.false_step_frames,
-        r.flat_frames
+        "  (steps: true drops >= 5 cm in view; goals: |dh| <= 1.5 cm, |dd| <= 10 cm median, false steps <= 5 % of edge-free frames, outlier recall >= 95 %)"
     )?;
-    outln!(
-        "  outlier recall on spurious returns: {} of {} (goal >= 95 %); > 3 cm off the ground: {} of {}; pavement false-outlier rate {}",
-        pc(r.outlier_recall),
-        r.spurious_returns,
-        pc(r.outlier_recall_off_ground),
-        r.spurious_returns_off_ground,
-        pc(r.pavement_false_outlier_rate)
-    )?;
+    let undefined: Vec<String> = r
+        .rows
+        .iter()
+        .map(|w| format!("{} {}", w.noise, w.undefined_frames))
+        .collect();
     outln!(
         "  features: {:.2} us/frame (goal <= 50 us); undefined frames: {}",
         r.us_per_frame,
-        r.undefined_frames
+        undefined.join(", ")
     )?;
     outln!(
         "  GP N={}: fit+predict(mean,std) {:.2} ms; lml+grad {:.2} ms; learn (BFGS, 3 restarts) {:.1} ms ({} lml+grad evaluations)",
