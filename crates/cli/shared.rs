@@ -137,7 +137,8 @@ pub(crate) mod training {
         let interval = cfg.data.sim_frame_interval_ms;
         // Keyed by the scene model's version too: a simulator that changed never reuses old frames.
         let version = curb_sim::SIM_VERSION;
-        let name = format!("default-{frames}-{seed}-{interval}ms-sim{version}");
+        let variety = if cfg.data.sim_variety { "-variety" } else { "" };
+        let name = format!("default-{frames}-{seed}-{interval}ms{variety}-sim{version}");
         let dir = PathBuf::from("runs").join("datasets").join(&name);
         if dir.join("dataset.toml").is_file() {
             return Ok(dir);
@@ -150,14 +151,20 @@ pub(crate) mod training {
         let _ = std::fs::remove_dir_all(&tmp);
         eprintln!(
             "simulating the built-in default dataset ({frames} frames, seed {seed}, one frame every \
-             {interval} ms) into {}",
+             {interval} ms{}) into {}",
+            if cfg.data.sim_variety {
+                ", each walk with its own camera and Leddar unit"
+            } else {
+                ""
+            },
             dir.display()
         );
         let mut bar = Progress::new("simulate", frames);
-        let sim_cfg = curb_sim::SimConfig {
+        let mut sim_cfg = curb_sim::SimConfig {
             frame_interval_ms: interval,
             ..curb_sim::SimConfig::default()
         };
+        sim_cfg.variety.enabled = cfg.data.sim_variety;
         let res = curb_sim::simulate(&sim_cfg, &tmp, frames, seed, &mut |done| bar.set(done, ""));
         bar.finish();
         if let Err(e) = res {

@@ -12,6 +12,7 @@
 //! | `data.frames` | 40000 | frames of the simulated default | 20..=1000000 |
 //! | `data.sim_seed` | 0 | seed of the simulated default | |
 //! | `data.sim_frame_interval_ms` | 500 | time between the simulated default's frames: 100 keeps every frame of a 10 Hz walk, 500 every fifth (more scenes per frame) | 1..=10000 |
+//! | `data.sim_variety` | false | the simulated default draws each walk's camera and Leddar unit (`curb_sim::VarietyConfig`): the widest variety, for pre-training | |
 //! | `data.pairing` | auto | `auto`, `synchronized`, `by-label`, `camera-only`, `leddar-only` | |
 //! | `data.tolerance_ms` | 50 | synchronized pairing tolerance, ms | 0..=10000 |
 //! | `data.val_fraction` | 0.3 | share of sessions (frames) in val when no `split` column | 0.01..=0.9 |
@@ -78,6 +79,9 @@ pub struct DataSection {
     /// simulator's `frame_interval_ms`). Walks are as long in metres whatever the interval, so a
     /// longer interval spreads the same number of frames over more scenes.
     pub sim_frame_interval_ms: u32,
+    /// The simulated default draws each walk's camera and Leddar unit (the simulator's variety
+    /// switch).
+    pub sim_variety: bool,
     /// Pairing of camera and Leddar frames.
     pub pairing: PairingChoice,
     /// Synchronized pairing tolerance, milliseconds.
@@ -93,6 +97,7 @@ impl Default for DataSection {
             frames: 40_000,
             sim_seed: 0,
             sim_frame_interval_ms: 500,
+            sim_variety: false,
             pairing: PairingChoice::Auto,
             tolerance_ms: 50,
             val_fraction: 0.3,
