@@ -116,5 +116,5 @@ fn csv_with_nan_is_read_and_counted() {
         d.path(),
         &["lidar", "detect", "--in", "n.csv", "--out", "o.csv"],
     );
-    assert!(so.contains("200 points (1 NaN skipped"), "{so}");
+    assert!(so.contains("200 points as CSV (1 NaN skipped"), "{so}");
 }

@@ -15,13 +15,15 @@ pub enum Error {
         /// Cause.
         source: std::io::Error,
     },
-    /// A binary file ends inside a record.
+    /// A binary file's size does not fit its format: it ends inside a record.
     #[error(
-        "{path}: truncated record {record}: file has {bytes} bytes, not a multiple of {record_size}"
+        "{path}: read as {format}: truncated record {record}: {bytes} bytes of data, not a multiple of the {record_size}-byte record"
     )]
     Truncated {
         /// File.
         path: PathBuf,
+        /// The format the file was read as.
+        format: &'static str,
         /// Index of the incomplete record (0-based).
         record: usize,
         /// File size in bytes.

@@ -40,6 +40,29 @@ enum SceneArg {
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum FormatArg {
+    /// KITTI velodyne `.bin`: 4 float32 a point.
+    Kitti,
+    /// nuScenes `.pcd.bin`: 5 float32 a point (x, y, z, intensity, ring).
+    Nuscenes,
+    /// PCD: ascii, binary or binary_compressed.
+    Pcd,
+    /// CSV x,y,z[,intensity][,ring].
+    Csv,
+}
+
+impl FormatArg {
+    fn format(self) -> cloud::Format {
+        match self {
+            FormatArg::Kitti => cloud::Format::Kitti,
+            FormatArg::Nuscenes => cloud::Format::Nuscenes,
+            FormatArg::Pcd => cloud::Format::Pcd,
+            FormatArg::Csv => cloud::Format::Csv,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
 enum MethodArg {
     Igpr,
     Ransac,
@@ -95,6 +118,10 @@ struct DetectArgs {
     /// Road model feeding the candidate selector.
     #[arg(long, value_enum, default_value_t = MethodArg::Igpr)]
     method: MethodArg,
+    /// Read every scan as this format instead of by its name (`.pcd.bin` nuScenes, `.bin`
+    /// KITTI, `.pcd`, `.csv`).
+    #[arg(long, value_enum)]
+    format: Option<FormatArg>,
     #[command(flatten)]
     sensor: SensorArgs,
 }
@@ -261,7 +288,8 @@ fn detect(a: DetectArgs) -> anyhow::Result<()> {
     }
     let mut total = 0usize;
     for f in &files {
-        let c = cloud::read_cloud(f, &table).map_err(lidar_err)?;
+        let c =
+            cloud::read_cloud_as(f, a.format.map(FormatArg::format), &table).map_err(lidar_err)?;
         let t0 = Instant::now();
         let d = pipeline::detect(&c.points, m, &p, &*fit);
         let ms = t0.elapsed().as_secs_f64() * 1e3;
@@ -301,15 +329,9 @@ fn detect(a: DetectArgs) -> anyhow::Result<()> {
             plot::bev_png(&path, &bev, 900).map_err(lidar_err)?;
         }
         let msg = format!(
-            "{}: {} points ({} NaN skipped, rings {}), {} curb points, {}/{} segments reliable, {:.1} ms ({})",
+            "{}: {}; {} curb points, {}/{} segments reliable, {:.1} ms ({})",
             f.display(),
-            c.points.len(),
-            c.skipped_nan,
-            if c.ring_from_file {
-                "from file"
-            } else {
-                "from elevation"
-            },
+            c.summary(),
             d.curbs.len(),
             d.reliable_segments,
             d.segments,

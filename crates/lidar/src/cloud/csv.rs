@@ -2,7 +2,7 @@
 use std::path::Path;
 
 use super::fields::{Col, check_xyz, col_of, empty_point, finish, parse_num, set_field};
-use super::{Cloud, LaserTable, Point, finite, write_atomic};
+use super::{Cloud, Format, LaserTable, Point, finite, write_atomic};
 use crate::error::{Error, Result};
 
 /// Read a CSV point cloud: columns `x,y,z[,intensity][,ring]`, with a header naming them (any
@@ -57,7 +57,7 @@ pub fn parse_csv(path: &Path, text: &str, table: &LaserTable) -> Result<Cloud> {
         ),
     };
     let has_ring = cols.contains(&Col::Ring);
-    let mut cloud = Cloud::default();
+    let mut cloud = Cloud::new(Format::Csv);
     for (i, line) in lines {
         let toks: Vec<&str> = line.split(',').collect();
         if toks.len() != cols.len() {

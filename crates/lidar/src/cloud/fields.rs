@@ -1,7 +1,7 @@
 //! Column handling shared by the PCD and CSV readers: field names, numbers, the ring fallback.
 use std::path::Path;
 
-use super::{Cloud, LaserTable, NO_RING, Point};
+use super::{Cloud, LaserTable, NO_RING, Point, RingSource};
 use crate::error::{Error, Result};
 
 /// Which point fields a PCD or CSV column carries.
@@ -62,11 +62,16 @@ pub(super) fn empty_point() -> Point {
     }
 }
 
+/// Rings from the file when every point has one, else from the elevation; intensities
+/// normalized.
 pub(super) fn finish(mut cloud: Cloud, has_ring: bool, table: &LaserTable) -> Cloud {
-    cloud.ring_from_file = has_ring && cloud.points.iter().all(|p| p.ring != NO_RING);
-    if !cloud.ring_from_file {
+    if has_ring && cloud.points.iter().all(|p| p.ring != NO_RING) {
+        cloud.ring_source = RingSource::File;
+    } else {
         table.assign_rings(&mut cloud.points);
+        cloud.ring_source = RingSource::Elevation;
     }
+    cloud.normalize_intensity();
     cloud
 }
 
