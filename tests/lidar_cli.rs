@@ -118,3 +118,60 @@ fn csv_with_nan_is_read_and_counted() {
     );
     assert!(so.contains("200 points as CSV (1 NaN skipped"), "{so}");
 }
+
+#[test]
+fn params_file_and_format_errors_exit_2_naming_the_file() {
+    let d = tempdir();
+    let defaults = curbfuse_ok(d.path(), &["lidar", "params"]);
+    assert!(
+        defaults.contains("[candidates]") && defaults.contains("max_height_m"),
+        "{defaults}"
+    );
+    write(
+        &d.path().join("p.toml"),
+        defaults.replace("max_height_m", "max_heigth_m"),
+    );
+    // A nuScenes-like scan: 5 floats a point, a size that is a multiple of 16 too.
+    let mut b = Vec::new();
+    for i in 0..400 {
+        let a = i as f32 * 0.0157;
+        for v in [8.0 * a.cos(), 8.0 * a.sin(), -1.8, 100.0, (i % 32) as f32] {
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    write(&d.path().join("s.pcd.bin"), &b);
+    let e = curbfuse_fails(
+        d.path(),
+        &[
+            "lidar",
+            "detect",
+            "--data",
+            "s.pcd.bin",
+            "--params",
+            "p.toml",
+        ],
+        2,
+    );
+    assert!(e.contains("p.toml") && e.contains("max_heigth_m"), "{e}");
+    let e = curbfuse_fails(
+        d.path(),
+        &[
+            "lidar",
+            "detect",
+            "--data",
+            "s.pcd.bin",
+            "--format",
+            "kitti",
+        ],
+        2,
+    );
+    assert!(e.contains("read as KITTI"), "{e}");
+    let so = curbfuse_ok(
+        d.path(),
+        &["lidar", "detect", "--data", "s.pcd.bin", "--out", "o.csv"],
+    );
+    assert!(
+        so.contains("400 points as nuScenes") && so.contains("intensity 0–255"),
+        "{so}"
+    );
+}

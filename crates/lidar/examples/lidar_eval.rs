@@ -1,9 +1,10 @@
 //! Tuning and timing tool: simulate N frames in memory and score iGPR and RANSAC per scene
 //! (synthetic numbers), with a miss / false-positive breakdown:
-//! `cargo run -p curb-lidar --example lidar_eval -- FRAMES [SEED]`.
-//! Environment: `URBAN=1` urban frames only; `PLOT=1` BEV PNGs in /tmp; `BENCH=1` time detection
-//! only (wall and process CPU time; run with `RAYON_NUM_THREADS=1` for the one-core figure);
-//! parameter overrides `LE TD TM SF LL SN TOBS HTHR LS GAP TALL FMIN LG MARG`.
+//! `cargo run -p curb-lidar --example lidar_eval -- FRAMES [SEED] [--params FILE.toml]
+//! [--urban] [--plot] [--bench]`. `--params` takes the detection parameter file of
+//! `curbfuse lidar detect --params` (`curbfuse lidar params` prints the defaults); `--urban`
+//! urban frames only; `--plot` BEV PNGs in the system temp directory; `--bench` time detection
+//! only (wall and process CPU time; run with `RAYON_NUM_THREADS=1` for the one-core figure).
 use std::time::Instant;
 
 use curb_lidar::eval::{self, Counts, EvalParams};
@@ -11,61 +12,33 @@ use curb_lidar::pipeline::{self, DetectParams, Method};
 use curb_lidar::sim::{self, SceneKind, SceneMix, SensorModel, Truth};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let a: Vec<String> = std::env::args().collect();
-    let n: usize = a.get(1).and_then(|s| s.parse().ok()).unwrap_or(6);
-    let seed: u64 = a.get(2).and_then(|s| s.parse().ok()).unwrap_or(0);
-    let mut p = DetectParams::default();
-    let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
-    if let Some(v) = env("LE") {
-        p.profile.igpr.l_e = v;
-    }
-    if let Some(v) = env("TD") {
-        p.profile.igpr.t_d = v;
-    }
-    if let Some(v) = env("TM") {
-        p.profile.igpr.t_m = v;
-    }
-    if let Some(v) = env("SF") {
-        p.profile.igpr.theta.sigma_f = v;
-    }
-    if let Some(v) = env("LL") {
-        p.profile.igpr.theta.length = v;
-    }
-    if let Some(v) = env("SN") {
-        p.profile.igpr.theta.sigma_n = v;
-    }
-    if let Some(v) = env("TOBS") {
-        p.profile.obstacle_height_m = v;
-    }
-    if let Some(v) = env("HTHR") {
-        p.candidates.max_height_m = v;
-    }
-    if let Some(v) = env("LS") {
-        p.profile.igpr.ls = v;
-    }
-    if let Some(v) = env("GAP") {
-        p.candidates.cluster_gap_deg = v;
-    }
-    if let Some(v) = env("TALL") {
-        p.candidates.tall_height_m = v;
-    }
-    if let Some(v) = env("FMIN") {
-        p.candidates.free_min_height_m = v;
-    }
-    if let Some(v) = env("LG") {
-        p.profile.l_g_m = v;
-    }
-    if let Some(v) = env("MARG") {
-        p.candidates.distance_margin_m = v;
-    }
-    let mix = if std::env::var("URBAN").is_ok() {
+    let a: Vec<String> = std::env::args().skip(1).collect();
+    let flag = |f: &str| a.iter().any(|x| x == f);
+    let params_file = a
+        .iter()
+        .position(|x| x == "--params")
+        .map(|i| a.get(i + 1).cloned().ok_or("--params needs a file"))
+        .transpose()?;
+    let positional: Vec<&String> = a
+        .iter()
+        .enumerate()
+        .filter(|(i, x)| !x.starts_with("--") && (*i == 0 || a[i - 1] != "--params"))
+        .map(|(_, x)| x)
+        .collect();
+    let n: usize = positional.first().and_then(|s| s.parse().ok()).unwrap_or(6);
+    let seed: u64 = positional.get(1).and_then(|s| s.parse().ok()).unwrap_or(0);
+    let p = match &params_file {
+        Some(f) => curb_lidar::params::read_params(std::path::Path::new(f))?,
+        None => DetectParams::default(),
+    };
+    let mix = if flag("--urban") {
         SceneMix::Urban
     } else {
         SceneMix::Mixed
     };
     let fit = curb_lidar::profile::default_fit(&p.profile)?;
     let sensor = SensorModel::default();
-    if std::env::var("BENCH").is_ok() {
+    if flag("--bench") {
         let frames: Vec<_> = (0..n)
             .map(|i| sim::simulate_frame(seed, i, mix, &sensor))
             .collect();
@@ -185,7 +158,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     }
                 }
             }
-            if std::env::var("PLOT").is_ok() {
+            if flag("--plot") {
                 let correct = eval::correct_mask(&d.curbs, &t, &ep);
                 let title = format!("synthetic frame {i} {}", m.name());
                 let bev = curb_lidar::plot::Bev {
@@ -198,7 +171,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     extent_m: 30.0,
                 };
                 curb_lidar::plot::bev_png(
-                    std::path::Path::new(&format!("/tmp/bev_{i}_{}.png", m.name())),
+                    &std::env::temp_dir().join(format!("bev_{i}_{}.png", m.name())),
                     &bev,
                     1000,
                 )?;

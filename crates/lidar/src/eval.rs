@@ -151,6 +151,94 @@ pub fn score_frame(curbs: &[CurbPoint], truth: &Truth, p: &EvalParams) -> Counts
     }
 }
 
+/// Score curb points against reference points of the same scan (indices into `points`,
+/// such as the road/sidewalk boundary points of a labelled frame): a detection is correct
+/// within `tolerance_m` (horizontal) of a reference point; the reference points of one ring
+/// form crossings (split where the azimuth jumps by more than 1°), and a crossing is found when
+/// a correct detection of that ring lies within `recall_radius_m` of one of its points. Both
+/// within `max_range_m`.
+pub fn score_reference(
+    curbs: &[CurbPoint],
+    points: &[crate::cloud::Point],
+    reference: &[usize],
+    p: &EvalParams,
+) -> Counts {
+    let in_range = |x: f32, y: f32| ((x * x + y * y) as f64).sqrt() <= p.max_range_m;
+    let refs: Vec<&crate::cloud::Point> = reference
+        .iter()
+        .filter_map(|&i| points.get(i))
+        .filter(|q| in_range(q.x, q.y))
+        .collect();
+    let near = |x: f32, y: f32, tol: f64, ring: Option<u16>| {
+        refs.iter().any(|q| {
+            ring.is_none_or(|r| r == q.ring)
+                && (((q.x - x).powi(2) + (q.y - y).powi(2)) as f64).sqrt() <= tol
+        })
+    };
+    let mut c = Counts::default();
+    let mut correct = Vec::new();
+    for k in curbs.iter().filter(|k| in_range(k.x, k.y)) {
+        c.detections += 1;
+        if near(k.x, k.y, p.tolerance_m, None) {
+            c.correct += 1;
+            correct.push(k);
+        }
+    }
+    let mut by_ring: std::collections::BTreeMap<u16, Vec<(f32, &crate::cloud::Point)>> =
+        Default::default();
+    for q in &refs {
+        by_ring.entry(q.ring).or_default().push((q.y.atan2(q.x), q));
+    }
+    let gap = 1f32.to_radians();
+    for (ring, mut v) in by_ring {
+        v.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut start = 0;
+        for k in 1..=v.len() {
+            if k == v.len() || v[k].0 - v[k - 1].0 > gap {
+                c.samples += 1;
+                let crossing = &v[start..k];
+                let hit = correct.iter().any(|d| {
+                    d.ring == ring
+                        && crossing.iter().any(|(_, q)| {
+                            (((q.x - d.x).powi(2) + (q.y - d.y).powi(2)) as f64).sqrt()
+                                <= p.recall_radius_m
+                        })
+                });
+                if hit {
+                    c.found += 1;
+                }
+                start = k;
+            }
+        }
+    }
+    c
+}
+
+/// Read reference point indices from a CSV whose header has an `index` column (other columns
+/// ignored), such as a labelled frame's curb proxy.
+pub fn read_reference(path: &std::path::Path) -> crate::Result<Vec<usize>> {
+    let text = std::fs::read_to_string(path).map_err(|e| crate::Error::io(path, e))?;
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let col = lines
+        .next()
+        .and_then(|(_, h)| h.split(',').position(|c| c.trim() == "index"))
+        .ok_or_else(|| crate::Error::format(path, 1, "no `index` column in the header"))?;
+    lines
+        .map(|(i, l)| {
+            let tok = l.split(',').nth(col).unwrap_or("").trim();
+            tok.parse::<usize>().map_err(|_| crate::Error::Parse {
+                path: path.to_path_buf(),
+                line: i + 1,
+                field: "index".into(),
+                value: tok.to_string(),
+            })
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -199,5 +287,39 @@ mod tests {
             }
         );
         assert!((c.f() - 2.0 * (2.0 / 3.0 * 0.5) / (2.0 / 3.0 + 0.5)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn reference_points_score_precision_and_ring_crossings() {
+        use crate::cloud::Point;
+        let pt = |x: f32, y: f32, ring: u16| Point {
+            x,
+            y,
+            z: -1.6,
+            intensity: 0.0,
+            ring,
+        };
+        // Two crossings on ring 3 (left and right curb), one on ring 4 (left).
+        let points = vec![
+            pt(10.0, 5.0, 3),
+            pt(10.1, 5.0, 3),
+            pt(10.0, -5.0, 3),
+            pt(12.0, 5.0, 4),
+            pt(30.0, 30.0, 5),
+        ];
+        let cp = |i: usize, x: f32, y: f32, ring: u16| CurbPoint {
+            index: i,
+            x,
+            y,
+            z: -1.6,
+            ring,
+            range_m: (x * x + y * y).sqrt(),
+            height_above_road_m: 0.1,
+        };
+        // A hit on the left crossing of ring 3, one detection off every line.
+        let curbs = vec![cp(0, 10.05, 5.1, 3), cp(9, 15.0, 0.0, 3)];
+        let c = score_reference(&curbs, &points, &[0, 1, 2, 3, 4], &EvalParams::default());
+        // The ring-5 point lies beyond 40 m.
+        assert_eq!((c.detections, c.correct, c.samples, c.found), (2, 1, 3, 1));
     }
 }

@@ -4,9 +4,10 @@ use crate::candidates::{self, CandidateParams, CurbPoint};
 use crate::cloud::Point;
 use crate::error::Result;
 use crate::gp::GroundFit;
-use crate::polar::Partition;
+use crate::polar::{Floor, Partition};
 use crate::profile::{self, ProfileParams};
 use crate::ransac::{self, RansacParams};
+use crate::sensor::{self, Mount, SensorKind};
 
 /// Which road model feeds the candidate selector.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
@@ -43,8 +44,151 @@ pub struct DetectParams {
 impl DetectParams {
     /// Validate before any work.
     pub fn check(&self) -> Result<()> {
-        self.profile.check()
+        self.profile.check()?;
+        let bad = |name: &'static str, reason: &str| {
+            Err(crate::Error::Param {
+                name,
+                reason: reason.into(),
+            })
+        };
+        let c = &self.candidates;
+        let positive: [(&'static str, f64); 5] = [
+            ("candidates.cluster_gap_deg", c.cluster_gap_deg),
+            ("candidates.road_window_deg", c.road_window_deg),
+            ("candidates.max_height_m", c.max_height_m),
+            ("candidates.free_max_height_m", c.free_max_height_m),
+            ("candidates.tall_radius_m", c.tall_radius_m),
+        ];
+        for (name, v) in positive {
+            if !(v > 0.0 && v.is_finite()) {
+                return bad(name, "must be > 0");
+            }
+        }
+        let non_negative: [(&'static str, f64); 5] = [
+            ("candidates.min_step_m", c.min_step_m),
+            ("candidates.distance_margin_m", c.distance_margin_m),
+            ("candidates.distance_margin_per_m", c.distance_margin_per_m),
+            ("candidates.free_min_height_m", c.free_min_height_m),
+            ("candidates.tall_height_m", c.tall_height_m),
+        ];
+        for (name, v) in non_negative {
+            if !(v >= 0.0 && v.is_finite()) {
+                return bad(name, "must be ≥ 0");
+            }
+        }
+        if c.cluster_gap_deg > 30.0 || c.road_window_deg > 30.0 {
+            return bad(
+                "candidates.cluster_gap_deg/road_window_deg",
+                "must be ≤ 30°",
+            );
+        }
+        if c.min_cluster_points == 0 || c.min_road_points == 0 {
+            return bad(
+                "candidates.min_cluster_points/min_road_points",
+                "must be at least 1",
+            );
+        }
+        let r = &self.ransac;
+        if r.tolerance_m.is_nan()
+            || r.tolerance_m <= 0.0
+            || r.iterations == 0
+            || r.score_points == 0
+        {
+            return bad(
+                "ransac",
+                "tolerance_m must be > 0, iterations and score_points ≥ 1",
+            );
+        }
+        let f = &self.profile;
+        if !(f.floor_margin_m >= 0.0 && f.floor_per_m >= 0.0) {
+            return bad("profile.floor_margin_m/floor_per_m", "must be ≥ 0");
+        }
+        Ok(())
     }
+
+    /// These parameters for `kind`: the azimuth windows of the candidate selector (cluster gap
+    /// θ_thr, road window) are at least 6 and 12 azimuth steps of that sensor, so a sparse
+    /// sensor's neighbouring returns still fall within them.
+    pub fn for_sensor(&self, kind: SensorKind) -> DetectParams {
+        let mut p = self.clone();
+        let step = kind.azimuth_step_deg();
+        p.candidates.cluster_gap_deg = p.candidates.cluster_gap_deg.max(6.0 * step);
+        p.candidates.road_window_deg = p.candidates.road_window_deg.max(12.0 * step);
+        p
+    }
+}
+
+/// The mounting as given; what is `None` is estimated from the scan ([`sensor::estimate_mount`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct MountSpec {
+    /// Height above the road, metres.
+    pub height_m: Option<f64>,
+    /// Roll, degrees (see [`Mount::roll_deg`]).
+    pub roll_deg: Option<f64>,
+    /// Pitch, degrees (see [`Mount::pitch_deg`]).
+    pub pitch_deg: Option<f64>,
+}
+
+/// Estimated tilts below this are not levelled, degrees: road grades, camber and the fit's
+/// own noise give up to a few degrees, which the wheel contact height of each segment follows
+/// instead ([`detect_on_slope`]); beyond it the sensor is taken to be mounted tilted.
+pub const LEVEL_MIN_DEG: f64 = 3.0;
+
+/// The mounting `spec` gives, estimated where it says nothing; the profile's
+/// `mount_height_m` and a level mount when the ground cannot be fitted. Estimated tilts below
+/// [`LEVEL_MIN_DEG`] count as level (their slope is kept in [`Mount::slope`]).
+pub fn resolve_mount(points: &[Point], spec: &MountSpec, p: &DetectParams) -> Mount {
+    let all_given = spec.height_m.is_some() && spec.roll_deg.is_some() && spec.pitch_deg.is_some();
+    let est = if all_given {
+        None
+    } else {
+        sensor::estimate_mount(points)
+    };
+    let small = |v: f64| if v.abs() < LEVEL_MIN_DEG { 0.0 } else { v };
+    Mount {
+        height_m: spec
+            .height_m
+            .or(est.map(|m| m.height_m))
+            .unwrap_or(p.profile.mount_height_m),
+        roll_deg: spec
+            .roll_deg
+            .or(est.map(|m| small(m.roll_deg)))
+            .unwrap_or(0.0),
+        pitch_deg: spec
+            .pitch_deg
+            .or(est.map(|m| small(m.pitch_deg)))
+            .unwrap_or(0.0),
+        ground_cells: est.map_or(0, |m| m.ground_cells),
+        slope: [0.0, 0.0],
+    }
+    .with_residual_slope(est.as_ref())
+}
+
+/// Detect curbs in a scan from any mounting: resolve the mounting ([`resolve_mount`]), level
+/// the points when tilted, detect with the mount height found, and report the curb points in
+/// the scan's own frame. Returns the detection and the mounting used.
+pub fn detect_scan(
+    points: &[Point],
+    method: Method,
+    p: &DetectParams,
+    fit: &dyn GroundFit,
+    spec: &MountSpec,
+) -> (Detection, Mount) {
+    let mount = resolve_mount(points, spec, p);
+    let mut q = p.clone();
+    q.profile.mount_height_m = mount.height_m;
+    let mut d = if mount.tilt_deg() > 0.0 {
+        let mut lv = points.to_vec();
+        mount.level_points(&mut lv);
+        detect(&lv, method, &q, fit)
+    } else {
+        detect_on_slope(points, method, &q, fit, mount.slope)
+    };
+    for c in &mut d.curbs {
+        let o = &points[c.index];
+        (c.x, c.y, c.z) = (o.x, o.y, o.z);
+    }
+    (d, mount)
 }
 
 /// The result of one scan.
@@ -62,18 +206,34 @@ pub struct Detection {
     pub segments: usize,
 }
 
-/// Detect curbs in one scan. `fit` is the ground-profile fit used by [`Method::Igpr`].
+/// Detect curbs in one level scan from a sensor `p.profile.mount_height_m` above the road.
+/// `fit` is the ground-profile fit used by [`Method::Igpr`].
 pub fn detect(
     points: &[Point],
     method: Method,
     p: &DetectParams,
     fit: &dyn GroundFit,
 ) -> Detection {
+    detect_on_slope(points, method, p, fit, [0.0, 0.0])
+}
+
+/// [`detect`] with the ground at the vehicle sloping by `slope` (dz/dx, dz/dy).
+pub fn detect_on_slope(
+    points: &[Point],
+    method: Method,
+    p: &DetectParams,
+    fit: &dyn GroundFit,
+    slope: [f64; 2],
+) -> Detection {
     let grid = &p.profile.grid;
-    let part = Partition::new(grid, points);
+    let floor = Floor {
+        base_m: -(p.profile.mount_height_m + p.profile.floor_margin_m) as f32,
+        per_m: p.profile.floor_per_m as f32,
+    };
+    let part = Partition::with_floor(grid, points, Some(floor));
     let (height_above, reliable) = match method {
         Method::Igpr => {
-            let model = profile::fit_road(points, &part, &p.profile, fit);
+            let model = profile::fit_road(points, &part, &p.profile, fit, slope);
             let r = model.reliable.iter().filter(|&&b| b).count();
             (profile::height_above(points, &part, &model), r)
         }

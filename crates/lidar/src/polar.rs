@@ -7,6 +7,7 @@ pub const OUTSIDE: u32 = u32::MAX;
 
 /// The partition layout.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct PolarGrid {
     /// Radius edges, metres, ascending (sector n spans `radii[n]..radii[n+1]`).
     pub radii_m: Vec<f64>,
@@ -73,9 +74,24 @@ pub struct Partition {
     pub lowest: Vec<u32>,
 }
 
+/// Points lower than this are spurious (returns below the ground, as KITTI has at −20 to
+/// −30 m) and stay out of the partition: `z < base_m − per_m · range`, metres.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Floor {
+    /// Height at the sensor, metres (sensor frame; negative).
+    pub base_m: f32,
+    /// Drop per metre of range.
+    pub per_m: f32,
+}
+
 impl Partition {
     /// Partition `points` on `grid`.
     pub fn new(grid: &PolarGrid, points: &[Point]) -> Self {
+        Self::with_floor(grid, points, None)
+    }
+
+    /// Partition `points` on `grid`, leaving points below `floor` outside.
+    pub fn with_floor(grid: &PolarGrid, points: &[Point], floor: Option<Floor>) -> Self {
         let n = points.len();
         let nr = grid.n_radial();
         let mut p = Partition {
@@ -89,9 +105,10 @@ impl Partition {
             let az = pt.y.atan2(pt.x);
             p.range.push(r);
             p.azimuth.push(az);
+            let below = floor.is_some_and(|f| pt.z < f.base_m - f.per_m * r);
             let s = match grid.radial_of(r) {
-                Some(k) => (grid.segment_of(az) * nr + k) as u32,
-                None => OUTSIDE,
+                Some(k) if !below => (grid.segment_of(az) * nr + k) as u32,
+                _ => OUTSIDE,
             };
             p.sector.push(s);
             if s != OUTSIDE {

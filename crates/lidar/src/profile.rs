@@ -30,6 +30,8 @@ use crate::polar::{OUTSIDE, Partition, PolarGrid};
 /// | `fill_min_neighbours` | 2 | reliable neighbours needed to fill a sector |
 /// | `fill_max_segments` | 30 | widest neighbour search, segments each side |
 /// | `obstacle_height_m` | 0.035 | above the road by more → obstacle |
+/// | `floor_margin_m` | 1.0 | points this far below the mount height … |
+/// | `floor_per_m` | 0.1 | … plus this per metre of range are spurious, left out |
 /// | `igpr` | [`IgprSettings::default`] | iGPR thresholds and θ |
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -64,6 +66,10 @@ pub struct ProfileParams {
     pub fill_max_segments: usize,
     /// Obstacle threshold above the road, metres.
     pub obstacle_height_m: f64,
+    /// Returns lower than the road at the wheels by this much …, metres
+    pub floor_margin_m: f64,
+    /// … plus this per metre of range are spurious and left out of the road model.
+    pub floor_per_m: f64,
     /// iGPR settings.
     pub igpr: IgprSettings,
 }
@@ -86,6 +92,8 @@ impl Default for ProfileParams {
             fill_min_neighbours: 2,
             fill_max_segments: 30,
             obstacle_height_m: 0.035,
+            floor_margin_m: 1.0,
+            floor_per_m: 0.1,
             igpr: IgprSettings::default(),
         }
     }
@@ -211,6 +219,7 @@ fn fit_segment(
     fit: &dyn GroundFit,
     centres: &[f64],
     envelope: &[f32],
+    z_cp: f64,
 ) -> Option<Vec<f32>> {
     let nr = p.grid.n_radial();
     let (mut r, mut z, mut env) = (
@@ -234,7 +243,6 @@ fn fit_segment(
     // ones a running least-squares line through the accepted points; growth stops at the first
     // point off the line (a curb, a car), so a raised sidewalk covering most of a sideways
     // segment cannot pull the set off the road.
-    let z_cp = -p.mount_height_m;
     // The contact point enters the running line as one soft point, which keeps the slope of a
     // line through two close points from running away; the slope stays within ±8 % (the sensor
     // frame is the vehicle's, which sits on the road).
@@ -346,15 +354,24 @@ fn fit_segment(
     )
 }
 
-/// Fit the road model of a partitioned scan with `fit` (iGPR by default).
+/// Fit the road model of a partitioned scan with `fit` (iGPR by default). `slope` is the
+/// ground plane's dz/dx and dz/dy at the vehicle (a slightly tilted mount, a road grade): the
+/// wheel contact height of each segment is −mount height plus that slope at the contact range.
 pub fn fit_road(
     points: &[Point],
     part: &Partition,
     p: &ProfileParams,
     fit: &dyn GroundFit,
+    slope: [f64; 2],
 ) -> RoadModel {
     let nr = p.grid.n_radial();
     let na = p.grid.azimuth_bins;
+    let z_cp: Vec<f64> = (0..na)
+        .map(|s| {
+            let az = -std::f64::consts::PI + (s as f64 + 0.5) * std::f64::consts::TAU / na as f64;
+            -p.mount_height_m + p.contact_range_m * (slope[0] * az.cos() + slope[1] * az.sin())
+        })
+        .collect();
     let centres: Vec<f64> = (0..nr).map(|n| p.grid.centre(n)).collect();
     // Lowest height per sector over ±`seed_window` segments (only where seeds can occur).
     let low: Vec<f32> = part
@@ -384,7 +401,7 @@ pub fn fit_road(
     let segs: Vec<Option<Vec<f32>>> = (0..na)
         .into_par_iter()
         .with_min_len(8)
-        .map(|s| fit_segment(s, points, part, p, fit, &centres, &envelope))
+        .map(|s| fit_segment(s, points, part, p, fit, &centres, &envelope, z_cp[s]))
         .collect();
     let reliable: Vec<bool> = segs.iter().map(Option::is_some).collect();
     let mut height = vec![0f32; na * nr];
@@ -393,8 +410,8 @@ pub fn fit_road(
             height[s * nr..(s + 1) * nr].copy_from_slice(h);
         }
     }
-    let flat = -p.mount_height_m as f32;
     for s in (0..na).filter(|&s| !reliable[s]) {
+        let flat = z_cp[s] as f32;
         for n in 0..nr {
             let (mut sum, mut cnt) = (0f32, 0usize);
             for d in 1..=p.fill_max_segments.min(na / 2) {

@@ -5,6 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use curb_lidar::cloud::{self, Format, LaserTable, RingSource};
+use curb_lidar::sensor::{self, SensorKind};
 
 fn real_dir() -> Option<PathBuf> {
     let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/real/lidar");
@@ -37,80 +38,110 @@ fn ring_elevations(c: &cloud::Cloud) -> Vec<f32> {
         .collect()
 }
 
+/// One shared frame and what reading it must give.
+struct Expect {
+    name: &'static str,
+    points: usize,
+    rings: std::ops::RangeInclusive<usize>,
+    source: RingSource,
+    intensity_scale: f32,
+    sensor: SensorKind,
+}
+
+const fn row(
+    name: &'static str,
+    points: usize,
+    rings: std::ops::RangeInclusive<usize>,
+    source: RingSource,
+    intensity_scale: f32,
+    sensor: SensorKind,
+) -> Expect {
+    Expect {
+        name,
+        points,
+        rings,
+        source,
+        intensity_scale,
+        sensor,
+    }
+}
+
 #[test]
 fn every_real_frame_reads_with_its_point_and_ring_count() {
+    use RingSource::{File, ScanOrder};
+    use SensorKind::{Hdl32e, Hdl64e, Vlp16};
     let Some(d) = real_dir() else { return };
-    // (file, points, rings, ring source, intensity scale)
-    let table: [(
-        &str,
-        usize,
-        std::ops::RangeInclusive<usize>,
-        RingSource,
-        f32,
-    ); 8] = [
-        (
+    // The two raw frames of drive 0042 lack their top lasers (nothing returned above the
+    // horizon): 58 of 64 rings.
+    let frames = [
+        row(
             "kitti_odometry_00_000000.bin",
             124_668,
             64..=64,
-            RingSource::ScanOrder,
+            ScanOrder,
             1.0,
+            Hdl64e,
         ),
-        (
+        row(
             "kitti_raw_2011_10_03_0042_0000000280.bin",
             89_801,
             56..=64,
-            RingSource::ScanOrder,
+            ScanOrder,
             1.0,
+            Hdl64e,
         ),
-        (
+        row(
             "kitti_raw_2011_10_03_0042_0000000428.bin",
             82_928,
             56..=64,
-            RingSource::ScanOrder,
+            ScanOrder,
             1.0,
+            Hdl64e,
         ),
-        (
+        row(
             "kitti_raw_2011_10_03_0042_0000000917.bin",
             109_515,
-            60..=64,
-            RingSource::ScanOrder,
+            64..=64,
+            ScanOrder,
             1.0,
+            Hdl64e,
         ),
-        (
+        row(
             "semantickitti_000000.bin",
             123_389,
             64..=64,
-            RingSource::ScanOrder,
+            ScanOrder,
             1.0,
+            Hdl64e,
         ),
-        (
+        row(
             "nuscenes_n015_LIDAR_TOP_1532402927647951.pcd.bin",
             34_688,
             32..=32,
-            RingSource::File,
+            File,
             255.0,
+            Hdl32e,
         ),
-        ("hdl32_street.pcd", 58_072, 32..=32, RingSource::File, 255.0),
-        ("vlp16_yard.pcd", 26_926, 16..=16, RingSource::File, 255.0),
+        row("hdl32_street.pcd", 58_072, 32..=32, File, 255.0, Hdl32e),
+        row("vlp16_yard.pcd", 26_926, 16..=16, File, 255.0, Vlp16),
     ];
-    for (name, points, rings, source, scale) in table {
+    for e in frames {
+        let name = e.name;
         let c = cloud::read_cloud(&d.join(name), &LaserTable::hdl64e()).unwrap();
         let el = ring_elevations(&c);
         println!(
-            "{name}: {}; ring elevations {:?}",
+            "{name}: {}; mount {:?}",
             c.summary(),
-            el.iter()
-                .map(|e| (e * 10.0).round() / 10.0)
-                .collect::<Vec<_>>()
+            sensor::estimate_mount(&c.points)
         );
-        assert_eq!(c.points.len() + c.skipped_nan, points, "{name}");
+        assert_eq!(c.points.len() + c.skipped_nan, e.points, "{name}");
         assert!(
-            rings.contains(&c.ring_count()),
+            e.rings.contains(&c.ring_count()),
             "{name}: {} rings",
             c.ring_count()
         );
-        assert_eq!(c.ring_source, source, "{name}");
-        assert_eq!(c.intensity_scale, scale, "{name}");
+        assert_eq!(c.ring_source, e.source, "{name}");
+        assert_eq!(c.intensity_scale, e.intensity_scale, "{name}");
         assert!(
             c.points.iter().all(|p| (0.0..=1.0).contains(&p.intensity)),
             "{name}"
@@ -122,6 +153,7 @@ fn every_real_frame_reads_with_its_point_and_ring_count() {
             inversions <= el.len() / 16,
             "{name}: {inversions} inversions {el:?}"
         );
+        assert_eq!(SensorKind::detect(&c.points), Some(e.sensor), "{name}");
     }
 }
 

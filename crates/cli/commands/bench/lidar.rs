@@ -1,10 +1,16 @@
 //! `curbfuse bench lidar`: end-to-end time of one ~120k-point synthetic HDL-64E frame through the
 //! curb detector (partition, iGPR road profile, labels, candidates) on a fixed thread count, and
-//! the RANSAC baseline beside it. Numbers are from synthetic scans.
+//! the RANSAC baseline beside it; with `--data DIR`, the time of every real scan in DIR
+//! (mounting estimate, levelling and detection; reading excluded).
+use std::path::PathBuf;
 use std::time::Instant;
 
-use curb_lidar::pipeline::{self, DetectParams, Method};
+use curb_lidar::cloud::{self, LaserTable};
+use curb_lidar::pipeline::{self, DetectParams, Method, MountSpec};
+use curb_lidar::sensor::SensorKind;
 use curb_lidar::sim::{self, SceneMix, SensorModel};
+
+use crate::bad_input;
 
 /// Arguments of `curbfuse bench lidar`.
 #[derive(Debug, clap::Args)]
@@ -21,6 +27,10 @@ pub(crate) struct Args {
     /// Seed of the frames.
     #[arg(long, default_value_t = 0)]
     pub(crate) seed: u64,
+    /// Time the scans of this directory (.bin, .pcd.bin, .pcd, .csv) instead of synthetic
+    /// frames.
+    #[arg(long, value_name = "DIR")]
+    pub(crate) data: Option<PathBuf>,
 }
 
 /// One method's timing.
@@ -65,8 +75,90 @@ pub(crate) fn measure(a: &Args) -> anyhow::Result<(f64, Timing, Timing)> {
     Ok((npts, time(Method::Igpr), time(Method::Ransac)))
 }
 
+/// One real scan's timing.
+struct RealTiming {
+    name: String,
+    points: usize,
+    sensor: &'static str,
+    ms: f64,
+}
+
+fn measure_real(a: &Args, dir: &std::path::Path) -> anyhow::Result<Vec<RealTiming>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| bad_input(anyhow::anyhow!("{}: {e}", dir.display())))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file() && cloud::is_cloud_file(p))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(bad_input(anyhow::anyhow!(
+            "{}: no .bin, .pcd.bin, .pcd or .csv scans",
+            dir.display()
+        )));
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(a.threads.max(1))
+        .build()?;
+    let p = DetectParams::default();
+    let fit = curb_lidar::profile::default_fit(&p.profile)?;
+    let mut out = Vec::new();
+    for f in &files {
+        let c = cloud::read_cloud(f, &LaserTable::hdl64e()).map_err(bad_input)?;
+        let kind = SensorKind::detect(&c.points);
+        let q = kind.map_or_else(|| p.clone(), |k| p.for_sensor(k));
+        let spec = MountSpec::default();
+        let run = || pipeline::detect_scan(&c.points, Method::Igpr, &q, &*fit, &spec);
+        pool.install(run);
+        let mut t: Vec<f64> = (0..a.reps.max(1))
+            .map(|_| {
+                let t0 = Instant::now();
+                std::hint::black_box(pool.install(run));
+                t0.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        t.sort_by(f64::total_cmp);
+        out.push(RealTiming {
+            name: f
+                .file_name()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+            points: c.points.len(),
+            sensor: kind.map_or("unknown", SensorKind::name),
+            ms: t[t.len() / 2],
+        });
+    }
+    Ok(out)
+}
+
 /// Run the benchmark and print the result.
 pub(crate) fn run(a: Args) -> anyhow::Result<()> {
+    if let Some(dir) = &a.data {
+        let r = measure_real(&a, dir)?;
+        outln!(
+            "lidar detect on {} scans of {}: median of {} runs each, {} thread(s), {}",
+            r.len(),
+            dir.display(),
+            a.reps.max(1),
+            a.threads,
+            if cfg!(debug_assertions) {
+                "dev profile (curb-lidar and its dependencies as in release)"
+            } else {
+                "release"
+            }
+        )?;
+        for t in &r {
+            outln!(
+                "{:<52} {:>7} points {:<8} {:7.1} ms",
+                t.name,
+                t.points,
+                t.sensor,
+                t.ms
+            )?;
+        }
+        let worst = r.iter().map(|t| t.ms).fold(0.0, f64::max);
+        outln!("slowest {worst:.1} ms (goal ≤ 50 ms a frame on one core)")?;
+        return Ok(());
+    }
     let (npts, ig, rs) = measure(&a)?;
     let profile = if cfg!(debug_assertions) {
         "dev profile (curb-lidar and its dependencies as in release)"

@@ -1,6 +1,6 @@
 //! `curbfuse lidar`: 3D LiDAR curb detection — `simulate` synthetic HDL-64E-like scans with
-//! ground truth, `detect` curb points in scans, `eval` precision/recall/F of iGPR and the RANSAC
-//! baseline against ground truth.
+//! ground truth, `detect` curb points in scans of any spinning sensor, `eval` precision/recall/F
+//! of iGPR and the RANSAC baseline against ground truth, `params` the default parameter file.
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -8,9 +8,11 @@ use anyhow::Context;
 use curb_lidar::candidates::CurbPoint;
 use curb_lidar::cloud::{self, LaserTable};
 use curb_lidar::eval::{self, Counts, EvalParams};
-use curb_lidar::pipeline::{self, DetectParams, Method};
+use curb_lidar::pipeline::{self, DetectParams, Method, MountSpec};
 use curb_lidar::plot::{self, Bev};
+use curb_lidar::sensor::{Mount, SensorKind};
 use curb_lidar::sim::{self, SceneKind, SceneMix, SensorModel, Truth};
+use rayon::prelude::*;
 
 use crate::bad_input;
 use crate::progress::Progress;
@@ -30,6 +32,8 @@ enum Cmd {
     Detect(DetectArgs),
     /// Score iGPR and the RANSAC baseline against ground truth (a `lidar simulate` directory).
     Eval(EvalArgs),
+    /// Print the default detection parameters as TOML (the format of `--params`).
+    Params,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -71,12 +75,46 @@ enum MethodArg {
 /// Sensor options shared by the subcommands.
 #[derive(Debug, Clone, clap::Args)]
 struct SensorArgs {
-    /// Laser elevation table (one angle in degrees per line or comma-separated); default HDL-64E.
+    /// Sensor model: hdl-64e, hdl-32e, vlp-16, vlp-32c, os-64, os-128; detected from the rings
+    /// when omitted.
+    #[arg(long, value_parser = parse_sensor)]
+    sensor: Option<SensorKind>,
+    /// Laser elevation table (one angle in degrees per line or comma-separated) for rings
+    /// recovered from the elevation; default that of --sensor, else HDL-64E.
     #[arg(long, value_name = "FILE")]
     laser_table: Option<PathBuf>,
-    /// Sensor height above the road, metres.
-    #[arg(long, default_value_t = 1.73)]
-    mount_height_m: f64,
+    /// Sensor height above the road, metres; estimated from the scan's ground when omitted
+    /// (`simulate`: 1.73).
+    #[arg(long)]
+    mount_height_m: Option<f64>,
+    /// Sensor roll, degrees (positive: left side down); estimated when omitted.
+    #[arg(long, allow_hyphen_values = true)]
+    roll_deg: Option<f64>,
+    /// Sensor pitch, degrees (positive: nose up); estimated when omitted.
+    #[arg(long, allow_hyphen_values = true)]
+    pitch_deg: Option<f64>,
+    /// Detection parameters (TOML; `curbfuse lidar params` prints the defaults).
+    #[arg(long, value_name = "FILE.toml")]
+    params: Option<PathBuf>,
+}
+
+fn parse_sensor(s: &str) -> Result<SensorKind, String> {
+    SensorKind::parse(s).ok_or_else(|| {
+        format!(
+            "unknown sensor {s:?} (one of {})",
+            SensorKind::ALL.map(|k| k.name()).join(", ")
+        )
+    })
+}
+
+impl SensorArgs {
+    fn mount(&self) -> MountSpec {
+        MountSpec {
+            height_m: self.mount_height_m,
+            roll_deg: self.roll_deg,
+            pitch_deg: self.pitch_deg,
+        }
+    }
 }
 
 #[derive(Debug, clap::Args)]
@@ -118,6 +156,11 @@ struct DetectArgs {
     /// Road model feeding the candidate selector.
     #[arg(long, value_enum, default_value_t = MethodArg::Igpr)]
     method: MethodArg,
+    /// Score one scan's curb points against reference points of it: a CSV with an `index`
+    /// column (such as the road/sidewalk boundary of a labelled frame); correct within 0.3 m,
+    /// recall over the reference's ring crossings, range ≤ 40 m.
+    #[arg(long, value_name = "CSV")]
+    reference: Option<PathBuf>,
     /// Read every scan as this format instead of by its name (`.pcd.bin` nuScenes, `.bin`
     /// KITTI, `.pcd`, `.csv`).
     #[arg(long, value_enum)]
@@ -153,6 +196,10 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
         Cmd::Simulate(a) => simulate(a),
         Cmd::Detect(a) => detect(a),
         Cmd::Eval(a) => evaluate(a),
+        Cmd::Params => {
+            out!("{}", curb_lidar::params::defaults_toml())?;
+            Ok(())
+        }
     }
 }
 
@@ -166,7 +213,7 @@ fn lidar_err(e: curb_lidar::Error) -> anyhow::Error {
 
 fn table(s: &SensorArgs) -> anyhow::Result<LaserTable> {
     match &s.laser_table {
-        None => Ok(LaserTable::hdl64e()),
+        None => Ok(s.sensor.map_or_else(LaserTable::hdl64e, SensorKind::table)),
         Some(p) => {
             let text = std::fs::read_to_string(p)
                 .with_context(|| format!("{}: cannot read", p.display()))
@@ -177,8 +224,24 @@ fn table(s: &SensorArgs) -> anyhow::Result<LaserTable> {
 }
 
 fn params(s: &SensorArgs) -> anyhow::Result<DetectParams> {
-    let mut p = DetectParams::default();
-    p.profile.mount_height_m = s.mount_height_m;
+    let p = match &s.params {
+        Some(f) => curb_lidar::params::read_params(f).map_err(lidar_err)?,
+        None => DetectParams::default(),
+    };
+    if let Some(h) = s.mount_height_m
+        && !(h > 0.0 && h < 10.0)
+    {
+        return Err(bad_input(anyhow::anyhow!(
+            "--mount-height-m must be in (0, 10) m"
+        )));
+    }
+    for (name, v) in [("--roll-deg", s.roll_deg), ("--pitch-deg", s.pitch_deg)] {
+        if let Some(v) = v
+            && (v.is_nan() || v.abs() > 30.0)
+        {
+            return Err(bad_input(anyhow::anyhow!("{name} must be within ±30°")));
+        }
+    }
     p.check().map_err(lidar_err)?;
     Ok(p)
 }
@@ -211,7 +274,7 @@ fn simulate(a: SimArgs) -> anyhow::Result<()> {
     let sensor = SensorModel {
         table,
         azimuth_step_deg: a.azimuth_step_deg,
-        mount_height_m: a.sensor.mount_height_m,
+        mount_height_m: a.sensor.mount_height_m.unwrap_or(1.73),
         ..SensorModel::default()
     };
     let mix = match a.scene {
@@ -271,12 +334,174 @@ fn curbs_csv(curbs: &[CurbPoint]) -> String {
     s
 }
 
+/// What one scan gave.
+struct ScanResult {
+    line: String,
+    curbs: usize,
+}
+
+/// The sensor model for a scan: `--sensor`, else detected from its rings.
+fn sensor_of(given: Option<SensorKind>, c: &cloud::Cloud) -> (Option<SensorKind>, &'static str) {
+    match given {
+        Some(k) => (Some(k), "given"),
+        None => match SensorKind::detect(&c.points) {
+            Some(k) => (Some(k), "detected"),
+            None => (None, "unknown"),
+        },
+    }
+}
+
+fn mount_words(m: &Mount, spec: &MountSpec) -> String {
+    format!(
+        "mount {:.2} m ({}), roll {:.1}°, pitch {:.1}°{}",
+        m.height_m,
+        if spec.height_m.is_some() {
+            "given"
+        } else if m.ground_cells > 0 {
+            "estimated"
+        } else {
+            "default"
+        },
+        m.roll_deg,
+        m.pitch_deg,
+        if m.tilt_deg() > 0.0 {
+            " (levelled)"
+        } else {
+            ""
+        }
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+fn detect_one(
+    f: &Path,
+    a: &DetectArgs,
+    table: &LaserTable,
+    p: &DetectParams,
+    fit: &dyn curb_lidar::gp::GroundFit,
+    m: Method,
+    many: bool,
+) -> anyhow::Result<ScanResult> {
+    let c = cloud::read_cloud_as(f, a.format.map(FormatArg::format), table).map_err(lidar_err)?;
+    let (kind, how) = sensor_of(a.sensor.sensor, &c);
+    let p = kind.map_or_else(|| p.clone(), |k| p.for_sensor(k));
+    let spec = a.sensor.mount();
+    let t0 = Instant::now();
+    let (d, mount) = pipeline::detect_scan(&c.points, m, &p, fit, &spec);
+    let ms = t0.elapsed().as_secs_f64() * 1e3;
+    let stem = f
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "scan".into());
+    let base = stem
+        .strip_suffix(".pcd.bin")
+        .or_else(|| f.file_stem().and_then(|s| s.to_str()))
+        .unwrap_or("scan")
+        .to_string();
+    let csv = curbs_csv(&d.curbs);
+    match (&a.out, many) {
+        (Some(o), true) => write(&o.join(format!("{base}.csv")), &csv)?,
+        (Some(o), false) => write(o, &csv)?,
+        (None, false) => out!("{csv}")?,
+        (None, true) => {}
+    }
+    if let Some(pl) = &a.plot {
+        let path = if many {
+            pl.join(format!("{base}.png"))
+        } else {
+            pl.clone()
+        };
+        let title = format!(
+            "{stem} — {} curb points ({}, {})",
+            d.curbs.len(),
+            m.name(),
+            kind.map_or("sensor unknown", SensorKind::name)
+        );
+        // Drawn in the levelled frame the detector saw, the curbs where it found them.
+        let mut pts = c.points.clone();
+        mount.level_points(&mut pts);
+        let curbs: Vec<CurbPoint> = d
+            .curbs
+            .iter()
+            .map(|k| {
+                let q = &pts[k.index];
+                CurbPoint {
+                    x: q.x,
+                    y: q.y,
+                    z: q.z,
+                    ..*k
+                }
+            })
+            .collect();
+        let bev = Bev {
+            points: &pts,
+            obstacle: &d.obstacle,
+            truth: &[],
+            curbs: &curbs,
+            correct: &[],
+            title: &title,
+            extent_m: 40.0,
+        };
+        plot::bev_png(&path, &bev, 900).map_err(lidar_err)?;
+    }
+    let score = match &a.reference {
+        Some(r) => {
+            let idx = eval::read_reference(r).map_err(lidar_err)?;
+            if let Some(&bad) = idx.iter().find(|&&i| i >= c.points.len()) {
+                return Err(bad_input(anyhow::anyhow!(
+                    "{}: index {bad} beyond the {} points of {}",
+                    r.display(),
+                    c.points.len(),
+                    f.display()
+                )));
+            }
+            let s = eval::score_reference(&d.curbs, &c.points, &idx, &EvalParams::default());
+            format!(
+                "; against {}: P {:.3} R {:.3} F {:.3} ({} of {} detections within 0.3 m, {} of {} ring crossings found)",
+                r.file_name().map_or_else(
+                    || r.display().to_string(),
+                    |n| n.to_string_lossy().into_owned()
+                ),
+                s.precision(),
+                s.recall(),
+                s.f(),
+                s.correct,
+                s.detections,
+                s.found,
+                s.samples
+            )
+        }
+        None => String::new(),
+    };
+    let line = format!(
+        "{}: {}; sensor {} ({how}), {}; {} curb points, {}/{} segments reliable, {:.1} ms ({}){score}",
+        f.display(),
+        c.summary(),
+        kind.map_or("unknown", SensorKind::name),
+        mount_words(&mount, &spec),
+        d.curbs.len(),
+        d.reliable_segments,
+        d.segments,
+        ms,
+        m.name()
+    );
+    Ok(ScanResult {
+        line,
+        curbs: d.curbs.len(),
+    })
+}
+
 fn detect(a: DetectArgs) -> anyhow::Result<()> {
     let table = table(&a.sensor)?;
     let p = params(&a.sensor)?;
     let fit = curb_lidar::profile::default_fit(&p.profile).map_err(lidar_err)?;
     let m = method(a.method);
     let many = a.input.is_dir();
+    if many && a.reference.is_some() {
+        return Err(bad_input(anyhow::anyhow!(
+            "--reference scores one scan: give --data a file"
+        )));
+    }
     let files = if many {
         scan_files(&a.input)?
     } else {
@@ -286,67 +511,27 @@ fn detect(a: DetectArgs) -> anyhow::Result<()> {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("{}: cannot create", dir.display()))?;
     }
-    let mut total = 0usize;
-    for f in &files {
-        let c =
-            cloud::read_cloud_as(f, a.format.map(FormatArg::format), &table).map_err(lidar_err)?;
-        let t0 = Instant::now();
-        let d = pipeline::detect(&c.points, m, &p, &*fit);
-        let ms = t0.elapsed().as_secs_f64() * 1e3;
-        total += d.curbs.len();
-        let stem = f
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "scan".into());
-        let csv = curbs_csv(&d.curbs);
-        match (&a.out, many) {
-            (Some(o), true) => write(&o.join(format!("{stem}.csv")), &csv)?,
-            (Some(o), false) => write(o, &csv)?,
-            (None, false) => out!("{csv}")?,
-            (None, true) => {}
-        }
-        if let Some(pl) = &a.plot {
-            let path = if many {
-                pl.join(format!("{stem}.png"))
-            } else {
-                pl.clone()
-            };
-            let title = format!(
-                "{} — {} curb points ({})",
-                f.display(),
-                d.curbs.len(),
-                m.name()
-            );
-            let bev = Bev {
-                points: &c.points,
-                obstacle: &d.obstacle,
-                truth: &[],
-                curbs: &d.curbs,
-                correct: &[],
-                title: &title,
-                extent_m: 40.0,
-            };
-            plot::bev_png(&path, &bev, 900).map_err(lidar_err)?;
-        }
-        let msg = format!(
-            "{}: {}; {} curb points, {}/{} segments reliable, {:.1} ms ({})",
-            f.display(),
-            c.summary(),
-            d.curbs.len(),
-            d.reliable_segments,
-            d.segments,
-            ms,
-            m.name()
-        );
-        if many || a.out.is_some() {
-            outln!("{msg}")?
+    if !many {
+        let r = detect_one(&files[0], &a, &table, &p, &*fit, m, false)?;
+        if a.out.is_some() {
+            outln!("{}", r.line)?
         } else {
-            eprintln!("{msg}")
+            eprintln!("{}", r.line)
         }
+        return Ok(());
     }
-    if many {
-        outln!("{} scans, {} curb points", files.len(), total)?;
+    // Frames in parallel (one frame each per thread), reported in file order.
+    let results: Vec<anyhow::Result<ScanResult>> = files
+        .par_iter()
+        .map(|f| detect_one(f, &a, &table, &p, &*fit, m, true))
+        .collect();
+    let mut total = 0usize;
+    for r in results {
+        let r = r?;
+        total += r.curbs;
+        outln!("{}", r.line)?;
     }
+    outln!("{} scans, {} curb points", files.len(), total)?;
     Ok(())
 }
 
@@ -377,6 +562,20 @@ fn evaluate(a: EvalArgs) -> anyhow::Result<()> {
     };
     let files = scan_files(&a.data)?;
     let truth_dir = a.data.join("truth");
+    // A simulated directory records its mount height: the detector is scored, not the
+    // estimate of the mounting (unless the options say otherwise).
+    let mut spec = a.sensor.mount();
+    let manifest = a.data.join("scenes.json");
+    if spec.height_m.is_none() && manifest.is_file() {
+        let m: sim::Manifest = sim::read_json(&manifest).map_err(lidar_err)?;
+        if let Some(h) = m.mount_height_m {
+            spec = MountSpec {
+                height_m: Some(h),
+                roll_deg: Some(spec.roll_deg.unwrap_or(0.0)),
+                pitch_deg: Some(spec.pitch_deg.unwrap_or(0.0)),
+            };
+        }
+    }
     let mut all = Tally::default();
     let mut by: std::collections::BTreeMap<&'static str, Tally> = Default::default();
     let (mut pts, mut secs) = (0usize, 0f64);
@@ -392,10 +591,10 @@ fn evaluate(a: EvalArgs) -> anyhow::Result<()> {
         synthetic &= truth.synthetic;
         let c = cloud::read_cloud(f, &table).map_err(lidar_err)?;
         let t0 = Instant::now();
-        let di = pipeline::detect(&c.points, Method::Igpr, &p, &*fit);
+        let (di, _) = pipeline::detect_scan(&c.points, Method::Igpr, &p, &*fit, &spec);
         secs += t0.elapsed().as_secs_f64();
         pts += c.points.len();
-        let dr = pipeline::detect(&c.points, Method::Ransac, &p, &*fit);
+        let (dr, _) = pipeline::detect_scan(&c.points, Method::Ransac, &p, &*fit, &spec);
         let (ci, cr) = (
             eval::score_frame(&di.curbs, &truth, &ep),
             eval::score_frame(&dr.curbs, &truth, &ep),

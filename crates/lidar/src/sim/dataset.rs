@@ -56,6 +56,9 @@ pub struct Manifest {
     pub elevation_deg: Vec<f64>,
     /// Sensor: azimuth step, degrees.
     pub azimuth_step_deg: f64,
+    /// Sensor height above the road at the vehicle, metres (absent in older directories).
+    #[serde(default)]
+    pub mount_height_m: Option<f64>,
 }
 
 /// Frame seed of frame `i` under base seed `seed`.
@@ -104,6 +107,7 @@ pub fn write_dataset(
         frames: Vec::new(),
         elevation_deg: sensor.table.elevation_deg.clone(),
         azimuth_step_deg: sensor.azimuth_step_deg,
+        mount_height_m: Some(sensor.mount_height_m),
     };
     for i in 0..frames {
         let f = simulate_frame(seed, i, mix, sensor);

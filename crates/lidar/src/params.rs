@@ -1,0 +1,139 @@
+//! The detection parameter file (`--params FILE.toml`): [`DetectParams`] as TOML, unknown keys
+//! refused, ranges checked, errors naming the file; [`defaults_toml`] prints the defaults.
+use std::path::Path;
+
+use crate::error::{Error, Result};
+use crate::pipeline::DetectParams;
+
+/// The default parameters as TOML (what `curbfuse lidar params` prints).
+pub fn defaults_toml() -> String {
+    toml::to_string(&DetectParams::default()).unwrap_or_default()
+}
+
+fn unknown_keys(file: &toml::Table, known: &toml::Table, prefix: &str, out: &mut Vec<String>) {
+    for (k, v) in file {
+        let name = if prefix.is_empty() {
+            k.clone()
+        } else {
+            format!("{prefix}.{k}")
+        };
+        match (v, known.get(k)) {
+            (_, None) => out.push(name),
+            (toml::Value::Table(f), Some(toml::Value::Table(d))) => unknown_keys(f, d, &name, out),
+            _ => {}
+        }
+    }
+}
+
+/// Parse parameter TOML (`path` only names the file in errors): every key must be one of
+/// [`DetectParams`]'s (absent keys keep their defaults) and every value in range.
+pub fn parse_params(path: &Path, text: &str) -> Result<DetectParams> {
+    let table: toml::Table = toml::from_str(text).map_err(|e| toml_err(path, text, e))?;
+    let known: toml::Table = toml::from_str(&defaults_toml()).unwrap_or_default();
+    let mut unknown = Vec::new();
+    unknown_keys(&table, &known, "", &mut unknown);
+    if !unknown.is_empty() {
+        return Err(Error::format(
+            path,
+            0,
+            format!(
+                "unknown parameter{} {} (`curbfuse lidar params` lists them)",
+                if unknown.len() > 1 { "s" } else { "" },
+                unknown
+                    .iter()
+                    .map(|k| format!("`{k}`"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        ));
+    }
+    // Lay the file over the defaults, so that a partial table (say `[profile.igpr.theta]` with
+    // one key) keeps the defaults of the keys it leaves out.
+    let mut merged = known;
+    overlay(&mut merged, table);
+    let p: DetectParams = toml::Value::Table(merged)
+        .try_into()
+        .map_err(|e: toml::de::Error| {
+            // The merged table has no spans: the file alone, read again, finds the line.
+            match toml::from_str::<DetectParams>(text) {
+                Err(e2) if e2.message() == e.message() => toml_err(path, text, e2),
+                _ => Error::format(path, 0, e.message().to_string()),
+            }
+        })?;
+    p.check().map_err(|e| match e {
+        Error::Param { name, reason } => {
+            Error::format(path, 0, format!("invalid parameter `{name}`: {reason}"))
+        }
+        other => other,
+    })?;
+    Ok(p)
+}
+
+/// Read a parameter file (see [`parse_params`]).
+pub fn read_params(path: &Path) -> Result<DetectParams> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    parse_params(path, &text)
+}
+
+fn overlay(base: &mut toml::Table, top: toml::Table) {
+    for (k, v) in top {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(t)) => overlay(b, t),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+fn toml_err(path: &Path, text: &str, e: toml::de::Error) -> Error {
+    let line = e.span().map_or(0, |s| {
+        text[..s.start.min(text.len())].lines().count().max(1)
+    });
+    Error::format(path, line, e.message().to_string())
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_round_trip_and_partial_files_keep_defaults() {
+        let p = parse_params(Path::new("d.toml"), &defaults_toml()).unwrap();
+        assert_eq!(p, DetectParams::default());
+        let p = parse_params(
+            Path::new("p.toml"),
+            "[profile]\nobstacle_height_m = 0.05\n[profile.igpr.theta]\nlength = 8.0\n",
+        )
+        .unwrap();
+        assert_eq!(p.profile.obstacle_height_m, 0.05);
+        assert_eq!(p.profile.igpr.theta.length, 8.0);
+        assert_eq!(p.candidates, DetectParams::default().candidates);
+    }
+
+    #[test]
+    fn unknown_keys_bad_types_and_ranges_name_the_file() {
+        let e = parse_params(Path::new("u.toml"), "[profile.igpr.theta]\nlenght = 8.0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("u.toml") && e.contains("`profile.igpr.theta.lenght`"),
+            "{e}"
+        );
+        let e = parse_params(
+            Path::new("t.toml"),
+            "[candidates]\n\nmax_height_m = \"high\"\n",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.starts_with("t.toml:3:"), "{e}");
+        let e = parse_params(Path::new("r.toml"), "[candidates]\nmax_height_m = -1.0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("r.toml") && e.contains("candidates.max_height_m"),
+            "{e}"
+        );
+    }
+}
