@@ -161,7 +161,10 @@ pub fn resolve_mount(points: &[Point], spec: &MountSpec, p: &DetectParams) -> Mo
         ground_cells: est.map_or(0, |m| m.ground_cells),
         slope: [0.0, 0.0],
     }
-    .with_residual_slope(est.as_ref())
+    .with_residual_slope(
+        est.as_ref()
+            .filter(|_| spec.roll_deg.is_none() || spec.pitch_deg.is_none()),
+    )
 }
 
 /// Detect curbs in a scan from any mounting: resolve the mounting ([`resolve_mount`]), level
@@ -342,5 +345,42 @@ mod tests {
         let fr = eval::score_frame(&detect(&f.points, Method::Ransac, &p, &*fit).curbs, &t, &ep);
         assert!(fi.f() > 0.8, "igpr {fi:?}");
         assert!(fi.f() > fr.f() + 0.2, "igpr {fi:?} ransac {fr:?}");
+    }
+
+    #[test]
+    fn spurious_returns_far_below_the_ground_do_not_break_the_road() {
+        // KITTI holds returns at −20 to −30 m: as lowest points of their sectors they would
+        // pull the road profile down; they stay out of the partition.
+        let sc = sim::flat_one_curb(5.0, 0.12, 1.73);
+        let f = sim::scan(&sc, &sensor(), 11);
+        let mut pts = f.points.clone();
+        for (k, p) in pts.iter_mut().enumerate() {
+            if k % 40 == 0 && p.z < -1.5 {
+                p.z = -25.0;
+            }
+        }
+        let p = DetectParams::default();
+        let fit = crate::profile::default_fit(&p.profile).unwrap();
+        let ep = EvalParams::default();
+        let clean = eval::score_frame(
+            &detect(&f.points, Method::Igpr, &p, &*fit).curbs,
+            &truth_of(&f),
+            &ep,
+        );
+        let d = detect(&pts, Method::Igpr, &p, &*fit);
+        let s = eval::score_frame(&d.curbs, &truth_of(&f), &ep);
+        assert!(
+            s.f() > clean.f() - 0.1 && s.precision() > 0.85,
+            "{s:?} vs {clean:?}"
+        );
+        // Without the floor the same scan loses its road model.
+        let mut q = p.clone();
+        q.profile.floor_margin_m = 1e6;
+        let bad = eval::score_frame(
+            &detect(&pts, Method::Igpr, &q, &*fit).curbs,
+            &truth_of(&f),
+            &ep,
+        );
+        assert!(bad.f() < s.f(), "{bad:?} vs {s:?}");
     }
 }

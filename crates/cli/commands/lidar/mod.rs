@@ -153,6 +153,9 @@ struct DetectArgs {
     /// Bird's-eye-view PNG (a directory of PNGs for a directory input).
     #[arg(long, value_name = "PNG|DIR")]
     plot: Option<PathBuf>,
+    /// Side of the bird's-eye-view PNG, pixels.
+    #[arg(long, default_value_t = 900, value_parser = clap::value_parser!(u32).range(200..=4000))]
+    plot_size: u32,
     /// Road model feeding the candidate selector.
     #[arg(long, value_enum, default_value_t = MethodArg::Igpr)]
     method: MethodArg,
@@ -352,8 +355,9 @@ fn sensor_of(given: Option<SensorKind>, c: &cloud::Cloud) -> (Option<SensorKind>
 }
 
 fn mount_words(m: &Mount, spec: &MountSpec) -> String {
+    let slope = m.slope[0].hypot(m.slope[1]).atan().to_degrees();
     format!(
-        "mount {:.2} m ({}), roll {:.1}°, pitch {:.1}°{}",
+        "mount {:.2} m ({}), roll {:.1}°, pitch {:.1}°{}{}",
         m.height_m,
         if spec.height_m.is_some() {
             "given"
@@ -368,6 +372,11 @@ fn mount_words(m: &Mount, spec: &MountSpec) -> String {
             " (levelled)"
         } else {
             ""
+        },
+        if slope >= 0.05 {
+            format!(", ground slope {slope:.1}° followed")
+        } else {
+            String::new()
         }
     )
 }
@@ -442,7 +451,7 @@ fn detect_one(
             title: &title,
             extent_m: 40.0,
         };
-        plot::bev_png(&path, &bev, 900).map_err(lidar_err)?;
+        plot::bev_png(&path, &bev, a.plot_size).map_err(lidar_err)?;
     }
     let score = match &a.reference {
         Some(r) => {
