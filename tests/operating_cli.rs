@@ -264,3 +264,80 @@ fn fine_tuning_starts_from_the_weights_and_keeps_frozen_parts() {
     );
     assert!(err.contains("train.freeze"), "{err}");
 }
+
+#[test]
+fn a_ground_profile_leddar_input_travels_with_the_model() {
+    let tmp = tempdir();
+    let dir = tmp.path();
+    let data = simulated(dir, 40, 4).display().to_string();
+    let cfg = TINY.replace(
+        "[model]\n",
+        "[preprocess.leddar.ground]\ndx_m = 0.25\n\n[model]\nbranches = \"leddar\"\n",
+    );
+    train(dir, &cfg, &data, "g", &[]);
+    // The metadata carries the input's definition, so the device computes the same inputs.
+    let side = json(&dir.join("runs/train/g/model.json"));
+    let ground = &side["leddar_preprocessing"]["ground"];
+    assert_eq!(ground["dx_m"], 0.25, "{side}");
+    // burn and tract see the same inputs from the dataset's own mounting.
+    let mut reports = Vec::new();
+    for model in ["runs/train/g/weights/best", "runs/train/g/best.onnx"] {
+        let j = dir.join("g.json");
+        curbfuse_ok(
+            dir,
+            &[
+                "val",
+                "--model",
+                model,
+                "--data",
+                &data,
+                "--json",
+                &j.display().to_string(),
+            ],
+        );
+        reports.push(json(&j)["confusion"].clone());
+    }
+    assert_eq!(reports[0], reports[1]);
+    // One frame with the device's mounting; a file that is not one is refused.
+    let leddar = "1.3,1.3,1.4,1.4,1.5,1.6,1.7,1.8,1.9,2.1,2.3,2.5,2.8,3.1,3.5,4.0";
+    let geometry = dir.join("mount.toml");
+    write(
+        &geometry,
+        "[leddar]\nmount_height_m = 0.8\nchannel_depression_deg = [16, 18, 20, 22, 24, 26, 28, \
+         30, 32, 34, 36, 38, 40, 42, 44, 46]\n",
+    );
+    let out = curbfuse_ok(
+        dir,
+        &[
+            "predict",
+            "--model",
+            "runs/train/g/best.onnx",
+            "--leddar",
+            leddar,
+            "--leddar-geometry",
+            &geometry.display().to_string(),
+        ],
+    );
+    assert!(out.contains("p_positive"), "{out}");
+    write(
+        &geometry,
+        "[leddar]\nmount_height_m = -1.0\nchannel_depression_deg = [10]\n",
+    );
+    let err = curbfuse_fails(
+        dir,
+        &[
+            "predict",
+            "--model",
+            "runs/train/g/best.onnx",
+            "--leddar",
+            leddar,
+            "--leddar-geometry",
+            &geometry.display().to_string(),
+        ],
+        2,
+    );
+    assert!(
+        err.contains("mount.toml") && err.contains("mount_height_m"),
+        "{err}"
+    );
+}

@@ -23,6 +23,12 @@ pub(crate) struct Args {
     /// field or `-` is no echo.
     #[arg(long, conflicts_with = "data", allow_hyphen_values = true)]
     pub(crate) leddar: Option<String>,
+    /// The mounting of the Leddar that measured `--leddar`: a TOML file with `mount_height_m` and
+    /// `channel_depression_deg` (the `[leddar]` table of a dataset.toml, or the dataset.toml
+    /// itself); default the walker's reference mounting (0.9 m, 14°–44°). Only a model whose
+    /// Leddar input is a ground profile uses it.
+    #[arg(long, conflicts_with = "data")]
+    pub(crate) leddar_geometry: Option<PathBuf>,
     /// Predict every frame of this dataset directory.
     #[arg(long)]
     pub(crate) data: Option<PathBuf>,
@@ -228,6 +234,26 @@ fn indent(text: &str, pad: &str) -> String {
         .join("\n")
 }
 
+/// A Leddar mounting from a TOML file: a `[leddar]` table (as in dataset.toml) or its keys at
+/// the top level; checked as dataset.toml's is.
+fn read_geometry(path: &Path) -> anyhow::Result<curb_data::LeddarGeometry> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| bad_input(anyhow::anyhow!("{}: {e}", path.display())))?;
+    let value: toml::Value =
+        toml::from_str(&text).map_err(|e| bad_input(anyhow::anyhow!("{}: {e}", path.display())))?;
+    let table = value.get("leddar").cloned().unwrap_or(value);
+    let g: curb_data::LeddarGeometry = table.try_into().map_err(|e| {
+        bad_input(anyhow::anyhow!(
+            "{}: not a Leddar mounting (mount_height_m, channel_depression_deg): {e}",
+            path.display()
+        ))
+    })?;
+    curb_data::read::check_geometry(&g).map_err(|(field, m)| {
+        bad_input(anyhow::anyhow!("{}: leddar.{field}: {m}", path.display()))
+    })?;
+    Ok(g)
+}
+
 /// The decision threshold: `--threshold`, else the model's.
 fn threshold(model: &OnnxModel, args: &Args) -> f64 {
     args.threshold.unwrap_or(model.meta().decision_threshold)
@@ -256,7 +282,17 @@ fn single(model: &mut OnnxModel, args: &Args, dump: &mut Dump) -> anyhow::Result
     // Latency = preprocessing (normalization) + tract, not the image decode.
     let t0 = Instant::now();
     let mut batch = Batch::new();
-    batch.push(b, &model.preprocess(), image.as_ref(), leddar.as_ref())?;
+    let geometry = match &args.leddar_geometry {
+        Some(p) => read_geometry(p)?,
+        None => curb_data::LeddarGeometry::default(),
+    };
+    batch.push(
+        b,
+        &model.preprocess(),
+        image.as_ref(),
+        leddar.as_ref(),
+        &geometry,
+    )?;
     let l = model.run(&batch)?;
     let ms = t0.elapsed().as_secs_f64() * 1e3;
     let logits = l.first().copied().unwrap_or([0.0, 0.0]);

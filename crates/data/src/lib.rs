@@ -31,7 +31,7 @@ pub use pairing::{
     repair_by_label,
 };
 pub use preprocess::{
-    GrayFrame, IMAGE_SIZE, ImagePreprocess, LeddarPreprocess, N_CHANNELS, Preprocess,
+    GrayFrame, GroundProfile, IMAGE_SIZE, ImagePreprocess, LeddarPreprocess, N_CHANNELS, Preprocess,
 };
 pub use read::{Dataset, DatasetSummary, StreamSummary};
 pub use selection::{Selection, select};

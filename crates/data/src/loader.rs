@@ -13,7 +13,7 @@ use crate::error::{Error, Result};
 use crate::pairing::Sample;
 use crate::preprocess::{GrayFrame, IMAGE_PIXELS, N_CHANNELS, Preprocess, load_gray_frame};
 use crate::read::Dataset;
-use crate::spec::LeddarDistances;
+use crate::spec::{LeddarDistances, LeddarGeometry};
 
 /// One batch in the model I/O contract's layout, the one every runtime reads (burn in training,
 /// tract on the device).
@@ -55,13 +55,16 @@ impl Batch {
     }
 
     /// Append one frame without a truth label, preprocessing it with `pre` (the one
-    /// implementation). A branch the model does not use may be `None`; one it uses must be given.
+    /// implementation); `geometry` is the mounting of the Leddar that measured `leddar` (a
+    /// ground-profile input needs it). A branch the model does not use may be `None`; one it
+    /// uses must be given.
     pub fn push(
         &mut self,
         branches: Branches,
         pre: &Preprocess,
         image: Option<&GrayFrame>,
         leddar: Option<&LeddarDistances>,
+        geometry: &LeddarGeometry,
     ) -> Result<()> {
         let image = if branches.uses_camera() {
             let frame = image.ok_or_else(|| {
@@ -93,7 +96,8 @@ impl Batch {
                 .normalize_into(&frame.0, &mut self.images[start..]);
         }
         if let Some(d) = leddar {
-            self.leddar.extend_from_slice(&pre.leddar.apply(d));
+            self.leddar
+                .extend_from_slice(&pre.leddar.apply(d, geometry));
         }
         self.n += 1;
         Ok(())
@@ -312,9 +316,25 @@ impl<'a> Loader<'a> {
             // A sample without a Leddar partner keeps zeros (pairing gives every sample one).
             b.leddar.resize(n * N_CHANNELS, 0.0);
             let led = self.ds.leddar.as_deref().unwrap_or(&[]);
+            let reference = LeddarGeometry::default();
             for (out, &i) in b.leddar.chunks_mut(N_CHANNELS).zip(indices) {
                 if let Some(r) = self.samples[i].leddar.and_then(|l| led.get(l)) {
-                    out.copy_from_slice(&self.preprocess.leddar.apply(&r.distances));
+                    // The frame's own mounting (its session's, else the dataset's); a range
+                    // input does not use it.
+                    let geometry = match self.ds.meta.leddar_for_session(r.session.as_deref()) {
+                        Some(g) => g,
+                        None if self.preprocess.leddar.ground.is_none() => &reference,
+                        None => {
+                            return Err(Error::Dataset {
+                                path: self.ds.root.join("dataset.toml"),
+                                message: "no [leddar] mounting geometry: the model's \
+                                          ground-profile Leddar input needs the height and \
+                                          channel angles"
+                                    .into(),
+                            });
+                        }
+                    };
+                    out.copy_from_slice(&self.preprocess.leddar.apply(&r.distances, geometry));
                 }
             }
         }

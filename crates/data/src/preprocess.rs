@@ -6,15 +6,22 @@
 //! triangle (bilinear) filter, aspect ratio not kept → [`GrayFrame`] (`u8`, what the cache
 //! stores) → `f32` value `(p / 255 − mean) / std` (defaults mean 0.5, std 0.5, so [−1, 1]).
 //!
-//! Leddar: each channel distance `d` in metres, no echo → `no_echo_fill_m`; then
-//! `(min(d, clip_m) − offset_m) / scale_m`.
+//! Leddar, as ranges (the default): each channel distance `d` in metres, no echo →
+//! `no_echo_fill_m`; then `(min(d, clip_m) − offset_m) / scale_m`.
+//!
+//! Leddar, as a ground profile (`ground`, [`GroundProfile`]): each echo is placed in the ground
+//! frame with the Leddar's own mounting ([`LeddarGeometry`]: height `h`, channel depression
+//! `θ`): forward `x = d·cos θ`, height above the walker's pavement `z = h − d·sin θ`; the 16
+//! inputs are the heights at fixed forward distances `x0_m + k·dx_m` (k = 0..15), interpolated
+//! linearly between echoes and held beyond the first and last, clipped to ±`clip_m` and divided
+//! by `scale_m`. The inputs then mean the same whatever the mounting height and channel fan.
 use std::path::Path;
 
 use image::{DynamicImage, GrayImage, imageops::FilterType};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::spec::LeddarDistances;
+use crate::spec::{LeddarDistances, LeddarGeometry};
 
 /// Side of the square model image, pixels.
 pub const IMAGE_SIZE: usize = 225;
@@ -61,6 +68,38 @@ pub struct LeddarPreprocess {
     pub offset_m: f32,
     /// Divisor after subtracting the offset, metres (> 0).
     pub scale_m: f32,
+    /// Give the network the ground profile instead of the ranges (the four fields above then
+    /// only fill a frame without any echo).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ground: Option<GroundProfile>,
+}
+
+/// The Leddar input as heights above the pavement at fixed forward distances (see the module
+/// doc); metres.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GroundProfile {
+    /// Forward distance of the first input, metres (≥ 0).
+    pub x0_m: f32,
+    /// Spacing of the 16 inputs, metres (> 0).
+    pub dx_m: f32,
+    /// Heights are clipped to ±this, metres (> 0).
+    pub clip_m: f32,
+    /// Divisor of the clipped height, metres (> 0).
+    pub scale_m: f32,
+}
+
+impl Default for GroundProfile {
+    /// 0.8–3.8 m ahead every 0.2 m (the walker's beams land 0.93–3.6 m ahead), heights within
+    /// ±0.5 m in units of 10 cm (a curb is −1 or so).
+    fn default() -> Self {
+        GroundProfile {
+            x0_m: 0.8,
+            dx_m: 0.2,
+            clip_m: 0.5,
+            scale_m: 0.1,
+        }
+    }
 }
 
 impl Default for LeddarPreprocess {
@@ -70,6 +109,7 @@ impl Default for LeddarPreprocess {
             clip_m: 6.0,
             offset_m: 1.5,
             scale_m: 1.5,
+            ground: None,
         }
     }
 }
@@ -131,18 +171,84 @@ impl LeddarPreprocess {
         if self.clip_m <= 0.0 || self.scale_m <= 0.0 {
             return Err("leddar clip_m and scale_m must be > 0".into());
         }
+        if let Some(g) = &self.ground {
+            let ok = |v: f32| v.is_finite() && v > 0.0;
+            if !(g.x0_m.is_finite() && g.x0_m >= 0.0) {
+                return Err(format!("leddar ground.x0_m must be ≥ 0, got {}", g.x0_m));
+            }
+            for (name, v) in [
+                ("dx_m", g.dx_m),
+                ("clip_m", g.clip_m),
+                ("scale_m", g.scale_m),
+            ] {
+                if !ok(v) {
+                    return Err(format!("leddar ground.{name} must be > 0, got {v}"));
+                }
+            }
+        }
         Ok(())
     }
 
-    /// The model's 16 Leddar inputs for one frame (channel 1 first).
-    pub fn apply(&self, d: &LeddarDistances) -> [f32; N_CHANNELS] {
+    /// The model's 16 Leddar inputs for one frame, from its distances (metres, channel 1
+    /// first) and the mounting of the Leddar that measured them (used by the ground profile).
+    pub fn apply(&self, d: &LeddarDistances, geometry: &LeddarGeometry) -> [f32; N_CHANNELS] {
         let mut out = [0.0; N_CHANNELS];
-        for (o, v) in out.iter_mut().zip(d) {
-            let m = v.unwrap_or(self.no_echo_fill_m).min(self.clip_m);
-            *o = (m - self.offset_m) / self.scale_m;
+        match &self.ground {
+            None => {
+                for (o, v) in out.iter_mut().zip(d) {
+                    let m = v.unwrap_or(self.no_echo_fill_m).min(self.clip_m);
+                    *o = (m - self.offset_m) / self.scale_m;
+                }
+            }
+            Some(g) => {
+                let profile = ground_points(d, geometry);
+                for (k, o) in out.iter_mut().enumerate() {
+                    let x = f64::from(g.x0_m) + f64::from(g.dx_m) * k as f64;
+                    let z = height_at(&profile, x) as f32;
+                    *o = z.clamp(-g.clip_m, g.clip_m) / g.scale_m;
+                }
+            }
         }
         out
     }
+}
+
+/// The echoes of one frame in the ground frame: (forward distance, height above the walker's
+/// pavement), metres, sorted by distance. Channels without an echo, and angles or distances that
+/// are not finite, are left out.
+pub fn ground_points(d: &LeddarDistances, geometry: &LeddarGeometry) -> Vec<(f64, f64)> {
+    let mut pts: Vec<(f64, f64)> = d
+        .iter()
+        .zip(&geometry.channel_depression_deg)
+        .filter_map(|(v, &deg)| {
+            let r = f64::from((*v)?);
+            let t = deg.to_radians();
+            let p = (r * t.cos(), geometry.mount_height_m - r * t.sin());
+            (p.0.is_finite() && p.1.is_finite()).then_some(p)
+        })
+        .collect();
+    pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+    pts
+}
+
+/// Height of a sorted profile at forward distance `x`: linear between neighbours, held beyond
+/// the ends; 0 (flat) without any point.
+fn height_at(pts: &[(f64, f64)], x: f64) -> f64 {
+    let (Some(first), Some(last)) = (pts.first(), pts.last()) else {
+        return 0.0;
+    };
+    if x <= first.0 {
+        return first.1;
+    }
+    if x >= last.0 {
+        return last.1;
+    }
+    let i = pts.partition_point(|p| p.0 <= x);
+    let (a, b) = (pts[i - 1], pts[i]);
+    if b.0 - a.0 < 1e-9 {
+        return b.1;
+    }
+    a.1 + (b.1 - a.1) * (x - a.0) / (b.0 - a.0)
 }
 
 /// Decode an image file (PNG or JPEG; format detected from the content) and reduce it to the
@@ -223,9 +329,76 @@ mod tests {
         let mut d: LeddarDistances = [Some(1.5); N_CHANNELS];
         d[3] = None;
         d[4] = Some(40.0);
-        let v = p.apply(&d);
+        let v = p.apply(&d, &LeddarGeometry::default());
         assert_eq!(v[0], 0.0);
         assert_eq!(v[3], (6.0 - 1.5) / 1.5);
         assert_eq!(v[4], v[3]);
+    }
+
+    /// What a Leddar mounted `h` m high with channels `deg` measures of pavement that is flat
+    /// up to 2 m ahead and 12 cm lower (the road) beyond.
+    fn curb_scene(h: f64, deg: &[f64]) -> (LeddarDistances, LeddarGeometry) {
+        let mut d: LeddarDistances = [None; N_CHANNELS];
+        for (o, &a) in d.iter_mut().zip(deg) {
+            let t = a.to_radians();
+            let on_pavement = h / t.tan() < 2.0;
+            let drop = if on_pavement { 0.0 } else { 0.12 };
+            *o = Some(((h + drop) / t.sin()) as f32);
+        }
+        let g = LeddarGeometry {
+            mount_height_m: h,
+            channel_depression_deg: deg.to_vec(),
+            max_range_m: 50.0,
+        };
+        (d, g)
+    }
+
+    #[test]
+    fn the_ground_profile_means_the_same_for_another_mounting() {
+        let reference: Vec<f64> = (0..16).map(|i| 14.0 + 2.0 * i as f64).collect();
+        let other: Vec<f64> = (0..16).map(|i| 16.0 + 2.0 * i as f64).collect();
+        let (d1, g1) = curb_scene(0.9, &reference);
+        let (d2, g2) = curb_scene(0.75, &other);
+        let ground = LeddarPreprocess {
+            ground: Some(GroundProfile::default()),
+            ..LeddarPreprocess::default()
+        };
+        let (a, b) = (ground.apply(&d1, &g1), ground.apply(&d2, &g2));
+        for k in 0..16 {
+            let x = 0.8 + 0.2 * k as f32;
+            if x <= 1.6 {
+                assert!(
+                    a[k].abs() < 1e-3 && b[k].abs() < 1e-3,
+                    "x {x}: {} {}",
+                    a[k],
+                    b[k]
+                );
+            } else if (2.6..=3.2).contains(&x) {
+                // 12 cm below the pavement, in units of 10 cm.
+                assert!(
+                    (a[k] + 1.2).abs() < 1e-3 && (b[k] + 1.2).abs() < 1e-3,
+                    "x {x}"
+                );
+            }
+        }
+        // As ranges the two mountings show the same scene as different inputs.
+        let range = LeddarPreprocess::default();
+        let (ra, rb) = (range.apply(&d1, &g1), range.apply(&d2, &g2));
+        assert!(ra.iter().zip(&rb).any(|(p, q)| (p - q).abs() > 0.1));
+        // Missing echoes are skipped, a frame without any is flat, and values are clipped.
+        let mut d = d1;
+        d[0] = None;
+        assert!(ground.apply(&d, &g1)[0].abs() < 1e-3);
+        assert_eq!(ground.apply(&[None; N_CHANNELS], &g1), [0.0; N_CHANNELS]);
+        let wall = [Some(0.5f32); N_CHANNELS];
+        assert!(ground.apply(&wall, &g1).iter().all(|&v| v == 5.0));
+        let bad = LeddarPreprocess {
+            ground: Some(GroundProfile {
+                dx_m: 0.0,
+                ..GroundProfile::default()
+            }),
+            ..LeddarPreprocess::default()
+        };
+        assert!(bad.check().is_err_and(|e| e.contains("ground.dx_m")));
     }
 }

@@ -7,7 +7,9 @@
 //! let mut model = OnnxModel::load("best.onnx".as_ref(), InferOptions::default())?;
 //! let frame = curb_data::preprocess::load_gray_frame("frame.png".as_ref())?;
 //! let leddar = [Some(1.6f32); 16];
-//! let logits = model.run_frame(Some(&frame), Some(&leddar))?;
+//! // The mounting of this device's Leddar (here the walker's reference one).
+//! let mounting = curb_data::LeddarGeometry::default();
+//! let logits = model.run_frame(Some(&frame), Some(&leddar), &mounting)?;
 //! # let _ = logits;
 //! Ok::<(), curb_infer::Error>(())
 //! ```

@@ -322,14 +322,16 @@ impl OnnxModel {
         Ok(v)
     }
 
-    /// Logits of one frame, preprocessed with the model's own parameters.
+    /// Logits of one frame, preprocessed with the model's own parameters; `geometry` is the
+    /// mounting of the Leddar that measured `leddar` (a ground-profile input needs it).
     pub fn run_frame(
         &mut self,
         image: Option<&GrayFrame>,
         leddar: Option<&LeddarDistances>,
+        geometry: &curb_data::LeddarGeometry,
     ) -> Result<[f32; 2]> {
         let mut b = Batch::new();
-        b.push(self.branches(), &self.preprocess(), image, leddar)?;
+        b.push(self.branches(), &self.preprocess(), image, leddar, geometry)?;
         let v = self.run(&b)?;
         v.first()
             .copied()

@@ -6,7 +6,7 @@
 use std::path::Path;
 
 use curb_data::preprocess::IMAGE_PIXELS;
-use curb_data::{GrayFrame, Preprocess};
+use curb_data::{GrayFrame, LeddarGeometry, Preprocess};
 use curb_infer::meta::{Branches, ModelMeta};
 use curb_infer::{Batch, Error, InferOptions, OnnxModel, Result};
 use prost::Message;
@@ -241,9 +241,13 @@ fn runs_every_branch_single_and_batched() -> Result<()> {
         let mut want = Vec::new();
         for s in 0..5 {
             let (f, l) = (frame(s), leddar(s));
-            batch.push(b, &pre, Some(&f), Some(&l))?;
-            want.push(expected(b, &pre.image.normalize(&f), &pre.leddar.apply(&l)));
-            let one = m.run_frame(Some(&f), Some(&l))?;
+            batch.push(b, &pre, Some(&f), Some(&l), &LeddarGeometry::default())?;
+            want.push(expected(
+                b,
+                &pre.image.normalize(&f),
+                &pre.leddar.apply(&l, &LeddarGeometry::default()),
+            ));
+            let one = m.run_frame(Some(&f), Some(&l), &LeddarGeometry::default())?;
             assert_close(one, want[s as usize]);
         }
         let got = m.run(&batch)?;
@@ -276,8 +280,8 @@ fn two_threads_give_the_same_logits() -> Result<()> {
     assert_eq!(two.threads(), 2);
     let (f, l) = (frame(3), leddar(3));
     assert_close(
-        one.run_frame(Some(&f), Some(&l))?,
-        two.run_frame(Some(&f), Some(&l))?,
+        one.run_frame(Some(&f), Some(&l), &LeddarGeometry::default())?,
+        two.run_frame(Some(&f), Some(&l), &LeddarGeometry::default())?,
     );
     Ok(())
 }
@@ -293,13 +297,23 @@ fn fixed_batch_models_run_in_chunks() -> Result<()> {
     let pre = m.preprocess();
     let mut batch = Batch::new();
     for s in 0..3 {
-        batch.push(Branches::Leddar, &pre, None, Some(&leddar(s)))?;
+        batch.push(
+            Branches::Leddar,
+            &pre,
+            None,
+            Some(&leddar(s)),
+            &LeddarGeometry::default(),
+        )?;
     }
     let got = m.run(&batch)?;
     assert_eq!(got.len(), 3);
     assert_close(
         got[2],
-        expected(Branches::Leddar, &[], &pre.leddar.apply(&leddar(2))),
+        expected(
+            Branches::Leddar,
+            &[],
+            &pre.leddar.apply(&leddar(2), &LeddarGeometry::default()),
+        ),
     );
     Ok(())
 }
@@ -356,7 +370,7 @@ fn missing_branch_input_is_a_clear_error() -> Result<()> {
     let path = write_model(dir.path(), &spec(Branches::Fusion))?;
     let mut m = OnnxModel::load(&path, InferOptions::default())?;
     let e = m
-        .run_frame(None, Some(&leddar(0)))
+        .run_frame(None, Some(&leddar(0)), &LeddarGeometry::default())
         .err()
         .map(|e| e.to_string());
     assert!(

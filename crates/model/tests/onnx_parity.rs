@@ -102,7 +102,13 @@ fn check(branches: Branches, batchnorm: bool, seed: u64) -> R<f32> {
                 *v = Some(0.8 + 0.15 * i as f32 + 0.3 * rng.next());
             }
         }
-        real.push(branches, &pre, Some(&structured(s as u64 + seed)), Some(&d))?;
+        real.push(
+            branches,
+            &pre,
+            Some(&structured(s as u64 + seed)),
+            Some(&d),
+            &curb_data::LeddarGeometry::default(),
+        )?;
     }
     let wants = [
         burn_logits(&net, &random, branches),
