@@ -612,9 +612,11 @@ mod tests {
         let mut seen = 0;
         for e in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
             let p = e.path();
-            if p.extension().is_some_and(|x| x == "toml")
-                && p.file_name() != Some("sim.toml".as_ref())
-            {
+            // sim*.toml are simulator configs (curb-sim checks them).
+            let is_sim = p
+                .file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with("sim"));
+            if p.extension().is_some_and(|x| x == "toml") && !is_sim {
                 let c = TrainConfig::load(&p);
                 assert!(c.is_ok(), "{}: {:?}", p.display(), c.err());
                 seen += 1;

@@ -637,6 +637,11 @@ mod tests {
     fn example_config_is_the_default() -> Result<()> {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/sim.toml");
         assert_eq!(SimConfig::load(&path)?, SimConfig::default());
+        // The other walker of the README's transfer figures loads too.
+        let other = SimConfig::load(&path.with_file_name("sim-other.toml"))?;
+        assert_ne!(other, SimConfig::default());
+        assert_eq!(other.leddar.mount_height_m, 0.8);
+        assert_eq!(other.frame_interval_ms, 500);
         Ok(())
     }
 
