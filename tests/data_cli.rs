@@ -266,10 +266,10 @@ fn check_rejects_bad_inputs_naming_file_and_line() {
                 write(
                     r,
                     "rec/x.ljr",
-                    b"{\"type\":\"header\",\"format\":\"ljr\",\"version\":1}\n{\"type\":\"properties\",\"channel_count\":16}\n{\"type\":\"frame\",\"ts\":1,\"echoes\":[[3,1.2,9]]}\n",
+                    b"{\"header\":{\"prot_version\":1,\"devicetype\":9,\"protocol\":4}}\n{\"prop\":[]}\n{\"frame\":{\"ts\":1,\"echoes\":[[3,1.2,9]]}}\n",
                 );
             },
-            &["x.ljr:3", "echoes[0]"],
+            &["x.ljr:3", "frame.echoes[0]"],
         ),
     ];
     for (name, mutate, want) in cases {

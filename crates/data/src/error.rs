@@ -28,6 +28,21 @@ pub enum Error {
         /// What is wrong.
         message: String,
     },
+    /// Bad content in one message of a recording that is not line-based (a ROS 2 bag): the
+    /// topic and the 0-based index of the message on it.
+    #[error("{path}: topic `{topic}` message {index}: field `{field}`: {message}")]
+    Message {
+        /// The recording.
+        path: PathBuf,
+        /// The topic of the message.
+        topic: String,
+        /// 0-based index of the message on its topic.
+        index: usize,
+        /// The message field.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
     /// A dataset-level problem (no frames, one class only, …).
     #[error("{path}: {message}")]
     Dataset {

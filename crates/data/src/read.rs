@@ -1178,13 +1178,13 @@ mod tests {
             let p = Path::new("x");
             let _ = parse_camera_csv(&bytes[..], p, None);
             let _ = parse_leddar_csv(&bytes[..], p, 50.0);
-            let _ = crate::ljr::parse_ljr(&bytes, p, Label::Positive, "s", 50.0);
+            let _ = crate::ljr::parse_ljr(&bytes, p, 50.0);
             let _ = parse_dataset_toml(&String::from_utf8_lossy(&bytes), p);
             let hdr = format!("label,session,timestamp_ms,{}\n", (0..16).map(distance_column).collect::<Vec<_>>().join(","));
             let _ = parse_leddar_csv(format!("{hdr}{text}").as_bytes(), p, 50.0);
             let _ = parse_camera_csv(format!("path,label\n{text}").as_bytes(), p, None);
-            let ljr = format!("{{\"type\":\"header\",\"format\":\"ljr\",\"version\":1}}\n{{\"type\":\"properties\",\"channel_count\":16}}\n{text}");
-            let _ = crate::ljr::parse_ljr(ljr.as_bytes(), p, Label::Positive, "s", 50.0);
+            let ljr = format!("{{\"header\":{{\"prot_version\":1,\"devicetype\":9}}}}\n{{\"prop\":[]}}\n{text}");
+            let _ = crate::ljr::parse_ljr(ljr.as_bytes(), p, 50.0);
         }
     }
 
