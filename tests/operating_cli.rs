@@ -204,45 +204,34 @@ fn fine_tuning_starts_from_the_weights_and_keeps_frozen_parts() {
     // Nothing frozen: the camera moves too.
     train(dir, TINY, &data, "free", &["--weights", &weights]);
     assert_ne!(pre.0, values(&load("free")).0);
-    // Freezing every part is refused: nothing would train.
-    let all = format!("{TINY}freeze = [\"camera\", \"leddar\", \"head\"]\n");
-    let c = dir.join("all.toml");
-    write(&c, &all);
-    let err = curbfuse_fails(
-        dir,
-        &[
+    // Fine-tuning `cfg` from the pre-trained weights is refused (exit 2); its message.
+    let refused = |name: &str, cfg: &str| {
+        let c = dir.join(format!("{name}.toml"));
+        write(&c, cfg);
+        let c = c.display().to_string();
+        let args = [
             "train",
             "--config",
-            &c.display().to_string(),
+            &c,
             "--data",
             &data,
             "--weights",
             &weights,
             "--name",
-            "all",
-        ],
-        2,
+            name,
+        ];
+        curbfuse_fails(dir, &args, 2)
+    };
+    // Freezing every part: nothing would train.
+    let err = refused(
+        "all",
+        &format!("{TINY}freeze = [\"camera\", \"leddar\", \"head\"]\n"),
     );
     assert!(err.contains("nothing would train"), "{err}");
-
-    // Another architecture is refused, naming what differs.
-    let wide = TINY.replace("head_widths = [16]", "head_widths = [32]");
-    let c = dir.join("wide.toml");
-    write(&c, &wide);
-    let err = curbfuse_fails(
-        dir,
-        &[
-            "train",
-            "--config",
-            &c.display().to_string(),
-            "--data",
-            &data,
-            "--weights",
-            &weights,
-            "--name",
-            "wide",
-        ],
-        2,
+    // Another architecture, naming what differs.
+    let err = refused(
+        "wide",
+        &TINY.replace("head_widths = [16]", "head_widths = [32]"),
     );
     assert!(
         err.contains("architecture") && err.contains("head=32"),
