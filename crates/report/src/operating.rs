@@ -254,8 +254,8 @@ pub struct ReliabilityBin {
 }
 
 /// Calibration of p(positive): reliability bins and the expected calibration error
-/// `Σ n_b / N · |positive_rate_b − mean_p_b|`. Values are rounded to 6 decimals so that runtimes
-/// whose logits agree to 1e-4 report the same document.
+/// `Σ n_b / N · |positive_rate_b − mean_p_b|`. Values are rounded to 4 decimals, so that runtimes
+/// whose logits agree closely (burn and tract: about 1e-7) report the same document.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Calibration {
     /// Expected calibration error, in [0, 1].
@@ -266,8 +266,8 @@ pub struct Calibration {
     pub bins: Vec<ReliabilityBin>,
 }
 
-fn round6(x: f64) -> f64 {
-    (x * 1e6).round() / 1e6
+fn round4(x: f64) -> f64 {
+    (x * 1e4).round() / 1e4
 }
 
 /// Calibration of `preds` in `n_bins` equal-width bins (at least 1).
@@ -293,13 +293,13 @@ pub fn calibration(preds: &[Prediction], n_bins: usize) -> Calibration {
                 let gap = (r - m).abs();
                 ece += n[b] as f64 / total as f64 * gap;
                 max_gap = max_gap.max(gap);
-                (Some(round6(m)), Some(round6(r)))
+                (Some(round4(m)), Some(round4(r)))
             } else {
                 (None, None)
             };
             ReliabilityBin {
-                lo: round6(b as f64 / k as f64),
-                hi: round6((b + 1) as f64 / k as f64),
+                lo: round4(b as f64 / k as f64),
+                hi: round4((b + 1) as f64 / k as f64),
                 n: n[b],
                 mean_p,
                 positive_rate: rate,
@@ -307,8 +307,8 @@ pub fn calibration(preds: &[Prediction], n_bins: usize) -> Calibration {
         })
         .collect();
     Calibration {
-        ece: round6(ece),
-        max_gap: round6(max_gap),
+        ece: round4(ece),
+        max_gap: round4(max_gap),
         bins,
     }
 }
@@ -415,14 +415,14 @@ mod tests {
             })
             .collect();
         let c = calibration(&v, 10);
-        assert!(c.ece < 1e-6, "{}", c.ece);
+        assert!(c.ece < 1e-4, "{}", c.ece);
         assert_eq!(c.bins[8].n, 10);
         // Overconfident: the same 10 frames at p ≈ 1: ECE ≈ 0.2.
         for p in &mut v {
             p.p_positive = 0.999;
         }
         let c = calibration(&v, 10);
-        assert!((c.ece - 0.199).abs() < 1e-6, "{}", c.ece);
+        assert!((c.ece - 0.199).abs() < 1e-4, "{}", c.ece);
         assert_eq!(c.bins[9].n, 10);
         assert_eq!(calibration(&[], 10).ece, 0.0);
     }
