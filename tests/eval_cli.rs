@@ -4,7 +4,7 @@ use std::io::Read;
 use std::path::Path;
 use std::process::{Command, Stdio};
 
-use crate::util::{curbfuse_ok, read_json as json, simulated, tempdir};
+use crate::util::{curbfuse_ok, read_json as json, simulated, tempdir, val_json};
 
 /// A tiny model whose run puts half of the sessions in val (the default is 0.3) with its own
 /// seed, so that evaluating with the dataset defaults would pick other frames.
@@ -57,20 +57,7 @@ fn val_evaluates_the_runs_own_val_frames_and_all_frames_of_another_dataset() {
     let val_n = metrics["n"].as_u64().unwrap();
 
     for model in ["runs/train/t/weights/best", "runs/train/t/best.onnx"] {
-        let j = dir.join("own.json");
-        let out = curbfuse_ok(
-            dir,
-            &[
-                "val",
-                "--model",
-                model,
-                "--data",
-                &data,
-                "--json",
-                &j.display().to_string(),
-            ],
-        );
-        let v = json(&j);
+        let (v, out) = val_json(dir, model, &data, &[]);
         // The frames and the numbers of training's own validation of its best epoch.
         assert_eq!(v["n"].as_u64(), Some(val_n), "{model}: {out}");
         assert_eq!(v["confusion"], metrics["confusion"], "{model}: {out}");
@@ -92,20 +79,7 @@ fn val_evaluates_the_runs_own_val_frames_and_all_frames_of_another_dataset() {
     let other_dir = dir.join("other");
     std::fs::create_dir_all(&other_dir).unwrap();
     let other = simulated(&other_dir, 30, 9).display().to_string();
-    let j = dir.join("other.json");
-    let out = curbfuse_ok(
-        dir,
-        &[
-            "val",
-            "--model",
-            "runs/train/t/best.onnx",
-            "--data",
-            &other,
-            "--json",
-            &j.display().to_string(),
-        ],
-    );
-    let v = json(&j);
+    let (v, out) = val_json(dir, "runs/train/t/best.onnx", &other, &[]);
     let sel = &v["selection"];
     assert_eq!(sel["split"], "all", "{sel}");
     assert_eq!(sel["own_dataset"], false, "{sel}");

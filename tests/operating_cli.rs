@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use crate::util::{
-    TINY, curbfuse_fails, curbfuse_ok, read_json as json, simulated, tempdir, write,
+    TINY, curbfuse_fails, curbfuse_ok, read_json as json, simulated, tempdir, val_json, write,
 };
 
 fn train(dir: &Path, cfg: &str, data: &str, name: &str, extra: &[&str]) -> String {
@@ -48,41 +48,19 @@ fn a_target_recall_chooses_the_threshold_that_travels_with_the_model() {
     assert_eq!(side["decision_threshold"].as_f64(), Some(t), "{side}");
     assert_eq!(side["model_io_version"], 2);
     for model in ["runs/train/r/weights/best", "runs/train/r/best.onnx"] {
-        let j = dir.join("v.json");
-        curbfuse_ok(
-            dir,
-            &[
-                "val",
-                "--model",
-                model,
-                "--data",
-                &data,
-                "--json",
-                &j.display().to_string(),
-            ],
-        );
-        let v = json(&j);
+        let (v, _) = val_json(dir, model, &data, &[]);
         assert_eq!(v["threshold"].as_f64(), Some(t), "{model}");
         assert_eq!(v["confusion"], m["confusion"], "{model}");
     }
 
     // `--threshold` overrides it for one command; `export --threshold` records another.
-    let j = dir.join("half.json");
-    curbfuse_ok(
+    let (v, _) = val_json(
         dir,
-        &[
-            "val",
-            "--model",
-            "runs/train/r/best.onnx",
-            "--data",
-            &data,
-            "--threshold",
-            "0.5",
-            "--json",
-            &j.display().to_string(),
-        ],
+        "runs/train/r/best.onnx",
+        &data,
+        &["--threshold", "0.5"],
     );
-    assert_eq!(json(&j)["threshold"], 0.5);
+    assert_eq!(v["threshold"], 0.5);
     curbfuse_ok(
         dir,
         &[
@@ -115,24 +93,12 @@ fn a_target_recall_chooses_the_threshold_that_travels_with_the_model() {
     }
 
     // val's own operating point for another target, and bad values.
-    let j = dir.join("op.json");
-    let out = curbfuse_ok(
+    let (v, out) = val_json(
         dir,
-        &[
-            "val",
-            "--model",
-            "runs/train/r/best.onnx",
-            "--data",
-            &data,
-            "--split",
-            "all",
-            "--target-recall",
-            "0.9",
-            "--json",
-            &j.display().to_string(),
-        ],
+        "runs/train/r/best.onnx",
+        &data,
+        &["--split", "all", "--target-recall", "0.9"],
     );
-    let v = json(&j);
     assert!(
         v["operating_point"]["recall"].as_f64().unwrap() >= 0.9,
         "{v}"
@@ -271,20 +237,7 @@ fn a_ground_profile_leddar_input_travels_with_the_model() {
     // burn and tract see the same inputs from the dataset's own mounting.
     let mut reports = Vec::new();
     for model in ["runs/train/g/weights/best", "runs/train/g/best.onnx"] {
-        let j = dir.join("g.json");
-        curbfuse_ok(
-            dir,
-            &[
-                "val",
-                "--model",
-                model,
-                "--data",
-                &data,
-                "--json",
-                &j.display().to_string(),
-            ],
-        );
-        reports.push(json(&j)["confusion"].clone());
+        reports.push(val_json(dir, model, &data, &[]).0["confusion"].clone());
     }
     assert_eq!(reports[0], reports[1]);
     // One frame with the device's mounting; a file that is not one is refused.

@@ -113,6 +113,23 @@ pub fn curbfuse_ok(cwd: &Path, args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
+/// Run `curbfuse val --model MODEL --data DATA EXTRA… --json FILE` in `cwd` (it must succeed);
+/// returns the JSON report and the terminal output.
+pub fn val_json(
+    cwd: &Path,
+    model: &str,
+    data: &str,
+    extra: &[&str],
+) -> (serde_json::Value, String) {
+    let file = cwd.join("val-report.json");
+    let f = file.display().to_string();
+    let mut args = vec!["val", "--model", model, "--data", data];
+    args.extend_from_slice(extra);
+    args.extend_from_slice(&["--json", &f]);
+    let out = curbfuse_ok(cwd, &args);
+    (read_json(&file), out)
+}
+
 /// Run `curbfuse`, assert exit code `code`, return stderr as text.
 pub fn curbfuse_fails(cwd: &Path, args: &[&str], code: i32) -> String {
     let out = curbfuse_exits(cwd, args, code);
