@@ -7,6 +7,7 @@ mod util;
 mod data_cli;
 mod eval_cli;
 mod igpr_cli;
+mod import_cli;
 mod infer_cli;
 mod lidar_cli;
 mod sim_cli;

@@ -56,6 +56,8 @@ enum Command {
     Simulate(commands::simulate::Args),
     /// Validate a dataset and print its counts.
     Check(commands::check::Args),
+    /// Build a dataset from a real recording (LeddarSDK .ljr + camera frames, or a ROS 2 bag).
+    Import(commands::import::Args),
     /// Train a model (FusionNet or a single branch).
     #[cfg(feature = "train")]
     Train(commands::train::Args),
@@ -84,6 +86,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Simulate(a) => commands::simulate::run(a),
         Command::Check(a) => commands::check::run(a),
+        Command::Import(a) => commands::import::run(a),
         #[cfg(feature = "train")]
         Command::Train(a) => commands::train::run(a),
         Command::Val(a) => commands::val::run(a),

@@ -6,6 +6,7 @@ pub(crate) mod compare;
 #[cfg(feature = "train")]
 pub(crate) mod export;
 pub(crate) mod features;
+pub(crate) mod import;
 pub(crate) mod lidar;
 pub(crate) mod predict;
 pub(crate) mod simulate;
