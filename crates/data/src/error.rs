@@ -9,13 +9,8 @@ pub type Result<T> = std::result::Result<T, Error>;
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// An I/O failure on a named file.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file that failed.
-        path: PathBuf,
-        /// The underlying error.
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Io(#[from] curb_fs::IoError),
     /// Bad content at a place in a file. `line` is 1-based (the header is line 1 in CSVs).
     #[error("{path}:{line}: field `{field}`: {message}")]
     Invalid {
@@ -93,9 +88,6 @@ impl Error {
 
     /// Shorthand for [`Error::Io`].
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io {
-            path: path.into(),
-            source,
-        }
+        Error::Io(curb_fs::IoError::new(path, source))
     }
 }

@@ -7,7 +7,7 @@
 //! cell. Files are written to a temporary name and renamed into place by `finish()`, so a crash
 //! never leaves a half-written CSV under the real name.
 use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
@@ -42,41 +42,9 @@ pub fn write_dataset_toml(root: &Path, meta: &DatasetToml) -> Result<()> {
     write_atomic(&path, text.as_bytes())
 }
 
-/// Write `bytes` to `path` atomically, the one way every crate writes a result file: create the
-/// directory, write a temp file beside the target, fsync, rename, fsync the directory. A reader
-/// sees the old file or the new one, never half of one; a failed write leaves no temp file.
+/// Write `bytes` to `path` atomically ([`curb_fs::write_atomic`]: temp file, fsync, rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let tmp = tmp_path(path);
-    let res = (|| -> std::io::Result<()> {
-        let mut f = File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        drop(f);
-        std::fs::rename(&tmp, path)?;
-        // Persist the rename itself.
-        if let Ok(d) = File::open(dir) {
-            let _ = d.sync_all();
-        }
-        Ok(())
-    })();
-    if let Err(e) = res {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(Error::io(path, e));
-    }
-    Ok(())
-}
-
-fn tmp_path(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
+    Ok(curb_fs::write_atomic(path, bytes)?)
 }
 
 /// A CSV being written under a temp name; renamed into place by `finish`.
@@ -92,7 +60,7 @@ impl AtomicCsv {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         }
-        let tmp = tmp_path(&path);
+        let tmp = curb_fs::tmp_path(&path);
         let f = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
         let mut w = csv::WriterBuilder::new()
             .has_headers(false)

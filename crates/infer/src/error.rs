@@ -9,13 +9,8 @@ pub type Result<T> = std::result::Result<T, Error>;
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// The file could not be read.
-    #[error("{path}: {source}")]
-    Io {
-        /// The model file.
-        path: PathBuf,
-        /// The cause.
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Io(#[from] curb_fs::IoError),
     /// The file is not an ONNX model tract can load and optimize.
     #[error("{path}: cannot load ONNX model: {message}")]
     Onnx {
@@ -46,4 +41,11 @@ pub enum Error {
     /// A curb-data error: bad contract metadata, a bad image, a frame lacking an input.
     #[error(transparent)]
     Data(#[from] curb_data::Error),
+}
+
+impl Error {
+    /// An I/O failure on `path`.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io(curb_fs::IoError::new(path, source))
+    }
 }

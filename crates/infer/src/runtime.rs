@@ -140,10 +140,7 @@ impl OnnxModel {
     /// Load `path`, read and check its contract metadata, check its inputs and output against
     /// the contract, and optimize it once for `opts`.
     pub fn load(path: &Path, opts: InferOptions) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|e| Error::Io {
-            path: path.to_path_buf(),
-            source: e,
-        })?;
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
         let onnx = tract_onnx::onnx();
         let proto = onnx
             .proto_model_for_read(&mut bytes.as_slice())

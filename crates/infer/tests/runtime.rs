@@ -190,10 +190,7 @@ fn write_model(dir: &Path, s: &Spec) -> Result<std::path::PathBuf> {
         ..Default::default()
     };
     let path = dir.join("m.onnx");
-    std::fs::write(&path, m.encode_to_vec()).map_err(|e| Error::Io {
-        path: path.clone(),
-        source: e,
-    })?;
+    std::fs::write(&path, m.encode_to_vec()).map_err(|e| Error::io(&path, e))?;
     Ok(path)
 }
 

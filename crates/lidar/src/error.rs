@@ -8,13 +8,8 @@ pub type Result<T> = std::result::Result<T, Error>;
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// The file could not be read or written.
-    #[error("{path}: {source}")]
-    Io {
-        /// File.
-        path: PathBuf,
-        /// Cause.
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Io(#[from] curb_fs::IoError),
     /// A binary file's size does not fit its format: it ends inside a record.
     #[error(
         "{path}: read as {format}: truncated record {record}: {bytes} bytes of data, not a multiple of the {record_size}-byte record"
@@ -94,10 +89,7 @@ pub enum Error {
 impl Error {
     /// An I/O error on `path`.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io {
-            path: path.into(),
-            source,
-        }
+        Error::Io(curb_fs::IoError::new(path, source))
     }
 
     /// A format error at `line` of `path`.

@@ -52,13 +52,8 @@ pub enum Error {
         kept: PathBuf,
     },
     /// A file-system error.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file or directory.
-        path: PathBuf,
-        /// The cause.
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Io(#[from] curb_fs::IoError),
     /// Anything else that went wrong inside (a bug or an unsupported case).
     #[error("{0}")]
     Internal(String),
@@ -67,10 +62,7 @@ pub enum Error {
 impl Error {
     /// An I/O error on `path`.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io {
-            path: path.into(),
-            source,
-        }
+        Error::Io(curb_fs::IoError::new(path, source))
     }
 
     /// Whether the error is caused by the user's input (config, data, checkpoint, resume) — the

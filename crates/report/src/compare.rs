@@ -81,7 +81,7 @@ impl ComparisonTable {
     pub fn write(&self, dir: &Path, stem: &str) -> Result<()> {
         for (ext, text) in [("md", self.to_markdown()), ("csv", self.to_csv())] {
             let path = dir.join(format!("{stem}.{ext}"));
-            std::fs::write(&path, text).map_err(|source| Error::Io { path, source })?;
+            std::fs::write(&path, text).map_err(|source| Error::io(path, source))?;
         }
         Ok(())
     }

@@ -8,13 +8,8 @@ pub type Result<T> = std::result::Result<T, Error>;
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// A file could not be written.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The cause.
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Io(#[from] curb_fs::IoError),
     /// Plotting failed.
     #[error("plot {path}: {message}")]
     Plot {
@@ -44,6 +39,11 @@ pub enum Error {
 }
 
 impl Error {
+    /// An I/O failure on `path`.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io(curb_fs::IoError::new(path, source))
+    }
+
     /// Whether the user's input caused the error (a bad argument or bad data), as opposed to a
     /// failure of the machine or the runtime.
     pub fn is_bad_input(&self) -> bool {

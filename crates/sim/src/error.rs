@@ -38,13 +38,8 @@ pub enum Error {
         path: PathBuf,
     },
     /// An I/O failure on a named file.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file that failed.
-        path: PathBuf,
-        /// The underlying error.
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Io(#[from] curb_fs::IoError),
     /// PNG encoding failed.
     #[error("{path}: cannot encode image: {message}")]
     Image {
@@ -61,9 +56,6 @@ pub enum Error {
 impl Error {
     /// Shorthand for [`Error::Io`].
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io {
-            path: path.into(),
-            source,
-        }
+        Error::Io(curb_fs::IoError::new(path, source))
     }
 }

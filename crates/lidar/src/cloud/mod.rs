@@ -2,7 +2,6 @@
 //! ASCII, binary and binary_compressed ([`pcd`]) and CSV ([`csv`]) readers and writers, one
 //! module per format; ring recovery from the file order or the elevation angle ([`rings`]);
 //! intensities normalized to 0–1 whatever scale the file uses.
-use std::io::Write;
 use std::path::Path;
 
 use crate::error::{Error, Result};
@@ -222,15 +221,9 @@ fn read_bytes(path: &Path) -> Result<Vec<u8>> {
     std::fs::read(path).map_err(|e| Error::io(path, e))
 }
 
-/// Write `bytes` to a temporary file beside `path`, then rename it into place.
+/// Write `bytes` to `path` atomically ([`curb_fs::write_atomic`]: temp file, fsync, rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp~");
-    {
-        let mut f = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
-        f.write_all(bytes).map_err(|e| Error::io(&tmp, e))?;
-        f.sync_all().map_err(|e| Error::io(&tmp, e))?;
-    }
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    Ok(curb_fs::write_atomic(path, bytes)?)
 }
 
 /// Read a scan as `format`, or by its name when `None` (see [`Format::from_path`]). Rings the
