@@ -123,6 +123,16 @@ impl std::fmt::Display for BadInput {
 
 impl std::error::Error for BadInput {}
 
+/// The build the running binary comes from: `release`, or `dev` (the CLI's glue with debug
+/// assertions; the hot crates and every dependency optimized as in release, see Cargo.toml).
+pub(crate) fn build_profile() -> &'static str {
+    if cfg!(debug_assertions) {
+        "dev"
+    } else {
+        "release"
+    }
+}
+
 /// Mark an error as bad input (exit code 2).
 pub(crate) fn bad_input(e: impl Into<anyhow::Error>) -> anyhow::Error {
     anyhow::Error::new(BadInput(e.into()))

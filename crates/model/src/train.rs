@@ -497,6 +497,282 @@ fn start_fresh(
     })
 }
 
+/// What every step of a run reads: the config, the run's paths and devices, and the header
+/// fields its checkpoints share.
+struct Ctx<'a> {
+    cfg: &'a TrainConfig,
+    cfg_text: String,
+    net_cfg: crate::model::FusionNetConfig,
+    paths: RunPaths,
+    run_id: String,
+    run_split: Option<curb_data::RunSplit>,
+    /// The autodiff device the optimizer steps run on.
+    device: Device,
+    /// The plain device validation and the average run on.
+    plain: Device,
+}
+
+impl Ctx<'_> {
+    /// The checkpoint header at `progress`, with the run's decision threshold.
+    fn header(&self, progress: Progress, decision_threshold: f64) -> Header {
+        Header {
+            format: "curbfuse-checkpoint".into(),
+            writer_version: env!("CARGO_PKG_VERSION").into(),
+            model: self.net_cfg.clone(),
+            preprocess: self.cfg.preprocess,
+            preprocess_version: curb_data::preprocess::PREPROCESS_VERSION,
+            run_config: self.cfg_text.clone(),
+            run_id: self.run_id.clone(),
+            progress,
+            run_split: self.run_split.clone(),
+            decision_threshold,
+            sections: vec![],
+        }
+    }
+}
+
+/// The state the epochs carry on: the network (autodiff), its moving average, the optimizer,
+/// the progress and the epochs so far.
+struct Run {
+    model: FusionNet,
+    ema: Option<Ema>,
+    optim: ModuleOptimizer,
+    progress: Progress,
+    history: History,
+}
+
+/// Mean loss and accuracy of one epoch's optimizer steps, and the learning rate of its last.
+struct EpochFit {
+    loss: f64,
+    acc: f64,
+    lr: f64,
+}
+
+/// Refuse a `train.freeze` without pre-trained weights, or one that leaves nothing to train.
+fn check_freeze(cfg: &TrainConfig, b: Branches) -> Result<()> {
+    use crate::config::Part;
+    if !cfg.train.freeze.is_empty() && cfg.train.weights.is_empty() {
+        return Err(Error::Config {
+            key: "train.freeze".into(),
+            message: "freezing needs pre-trained weights (train.weights or --weights)".into(),
+        });
+    }
+    let trainable = [
+        (Part::Camera, b.uses_camera()),
+        (Part::Leddar, b.uses_leddar()),
+        (Part::Head, true),
+    ];
+    if !trainable
+        .iter()
+        .any(|(p, present)| *present && !cfg.train.freeze.contains(p))
+    {
+        return Err(Error::Config {
+            key: "train.freeze".into(),
+            message: format!("freezes every part of a {b} model: nothing would train"),
+        });
+    }
+    Ok(())
+}
+
+/// Tell the observer what a fresh fine-tuning run starts from and whether an average is kept.
+fn announce(cfg: &TrainConfig, run: &Run, obs: &mut dyn Observer) {
+    if !cfg.train.weights.is_empty() && run.progress.step == 0 {
+        let frozen = if cfg.train.freeze.is_empty() {
+            String::new()
+        } else {
+            let parts: Vec<String> = cfg
+                .train
+                .freeze
+                .iter()
+                .map(|p| format!("{p:?}").to_lowercase())
+                .collect();
+            format!(" with {} frozen", parts.join(", "))
+        };
+        obs.note(&format!("fine-tuning from {}{frozen}", cfg.train.weights));
+    }
+    if run.ema.is_some() {
+        obs.note(&format!(
+            "validating, keeping and exporting a moving average of the weights (decay {}, \
+             warm-up {} steps)",
+            cfg.train.ema_decay, cfg.train.ema_tau
+        ));
+    }
+}
+
+/// The optimizer steps of epoch `epoch` (0-based): the stage's train frames shuffled by
+/// (seed, epoch), in batches of `train.batch_size`, at most `train.max_train_batches` of them.
+fn fit_epoch(
+    ctx: &Ctx<'_>,
+    mut run: Run,
+    data: &mut Prepared,
+    epoch: usize,
+    batch: &mut Batch,
+    obs: &mut dyn Observer,
+) -> Result<(Run, EpochFit)> {
+    let cfg = ctx.cfg;
+    let bs = cfg.train.batch_size;
+    data.redraw(cfg.train.seed, epoch)?;
+    let stage = cfg.stage(epoch);
+    let mut order: Vec<usize> = data
+        .train
+        .iter()
+        .copied()
+        .filter(|&i| stage.is_none_or(|s| s.accepts(&data.samples[i].tags)))
+        .collect();
+    if order.is_empty() {
+        return Err(Error::Data(format!(
+            "curriculum stage `{}` matches no train frame",
+            stage.map_or("", |s| s.name.as_str())
+        )));
+    }
+    order.shuffle(&mut epoch_rng(cfg.train.seed, epoch, 0x5348_5546));
+    let mut steps = order.len().div_ceil(bs);
+    if cfg.train.max_train_batches > 0 {
+        steps = steps.min(cfg.train.max_train_batches);
+    }
+    // The schedule's steps per epoch: that of the full train set, so stages do not bend it.
+    let mut spe = data.train.len().div_ceil(bs) as u64;
+    if cfg.train.max_train_batches > 0 {
+        spe = spe.min(cfg.train.max_train_batches as u64);
+    }
+    obs.epoch_start(epoch + 1, cfg.train.epochs, steps);
+    let (mut loss_sum, mut correct, mut seen) = (0.0f64, 0usize, 0usize);
+    let mut lr = 0.0;
+    let batches = data.batches(Some(epoch))?;
+    for (k, chunk) in order.chunks(bs).take(steps).enumerate() {
+        lr = cfg.lr_at(epoch, run.progress.step, spe);
+        batches.fill(chunk, batch)?;
+        let (m, loss, ok) = train_step(run.model, &mut run.optim, batch, lr, &ctx.device)?;
+        run.model = m;
+        if !loss.is_finite() {
+            return Err(Error::NonFinite {
+                value: loss,
+                epoch: epoch + 1,
+                step: run.progress.step,
+                kept: ctx.paths.last(),
+            });
+        }
+        run.progress.step += 1;
+        if let Some(e) = run.ema.as_mut() {
+            e.update(&run.model, run.progress.step)?;
+        }
+        loss_sum += loss as f64 * batch.n as f64;
+        correct += ok;
+        seen += batch.n;
+        obs.step(k + 1, loss_sum / seen as f64);
+    }
+    let fit = EpochFit {
+        loss: loss_sum / seen.max(1) as f64,
+        acc: correct as f64 / seen.max(1) as f64,
+        lr,
+    };
+    Ok((run, fit))
+}
+
+/// Validate the epoch's weights (the average when there is one, BatchNorm's running
+/// statistics) on the val split: the validation-mode model and its evaluation.
+fn validate(
+    ctx: &Ctx<'_>,
+    run: &Run,
+    data: &Prepared,
+    epoch: usize,
+) -> Result<(FusionNet, Evaluation)> {
+    let vm = run
+        .ema
+        .as_ref()
+        .map_or_else(|| run.model.valid(), |e| e.model.clone());
+    let ev = evaluate_prepared(
+        &vm,
+        data,
+        &data.val,
+        ctx.cfg.preprocess,
+        &ctx.plain,
+        ctx.cfg.train.target_recall,
+    )?;
+    let val_loss = ev.mean_cross_entropy();
+    if !val_loss.is_finite() {
+        return Err(Error::NonFinite {
+            value: val_loss as f32,
+            epoch: epoch + 1,
+            step: run.progress.step,
+            kept: ctx.paths.last(),
+        });
+    }
+    Ok((vm, ev))
+}
+
+/// The results.csv row of epoch `epoch` (0-based).
+fn epoch_row(
+    ctx: &Ctx<'_>,
+    epoch: usize,
+    time_s: f64,
+    fit: &EpochFit,
+    ev: &Evaluation,
+) -> EpochRow {
+    let report = &ev.report;
+    let pos = report.class(Label::Positive);
+    let neg = report.class(Label::Negative);
+    EpochRow {
+        epoch: epoch + 1,
+        time_s,
+        stage: ctx
+            .cfg
+            .stage(epoch)
+            .map_or_else(|| "all".to_string(), |s| s.name.clone()),
+        train_loss: fit.loss,
+        train_acc: fit.acc,
+        val_loss: ev.mean_cross_entropy(),
+        val_acc: report.accuracy,
+        val_precision_pos: pos.precision,
+        val_recall_pos: pos.recall,
+        val_f1_pos: pos.f1,
+        val_precision_neg: neg.precision,
+        val_recall_neg: neg.recall,
+        val_f1_neg: neg.f1,
+        lr: fit.lr,
+    }
+}
+
+/// Write the epoch's checkpoints: `best` (with metrics.json and the plots) when it improved,
+/// then `last` (the validated weights, the optimizer's weights when an average is kept, the
+/// optimizer and the history), then results.csv. `last` is written after `best`, so a `last`
+/// always has its `best` on disk.
+fn save_epoch(
+    ctx: &Ctx<'_>,
+    run: &Run,
+    vm: &FusionNet,
+    ev: &Evaluation,
+    improved: bool,
+) -> Result<()> {
+    let model_bytes = checkpoint::model_bytes(vm)?;
+    let hist_bytes =
+        serde_json::to_vec(&run.history).map_err(|e| Error::Internal(format!("history: {e}")))?;
+    if improved {
+        Checkpoint {
+            header: ctx.header(run.progress, ev.threshold),
+            sections: vec![("model".into(), model_bytes.clone())],
+        }
+        .write(&ctx.paths.best())?;
+        write_best_artifacts(&ctx.paths.dir, ev, run.progress.epoch)?;
+    }
+    let optim_bytes = run
+        .optim
+        .into_bytes()
+        .map_err(|e| Error::Internal(format!("serializing the optimizer: {e}")))?;
+    let mut sections = vec![("model".into(), model_bytes)];
+    if run.ema.is_some() {
+        sections.push(("train_model".into(), checkpoint::model_bytes(&run.model)?));
+    }
+    sections.push(("optimizer".into(), optim_bytes.to_vec()));
+    sections.push(("history".into(), hist_bytes));
+    Checkpoint {
+        header: ctx.header(run.progress, ev.threshold),
+        sections,
+    }
+    .write(&ctx.paths.last())?;
+    write_results(&ctx.paths.dir, &run.history.rows)
+}
+
 /// Train according to `cfg` into `run_dir`. With `resume`, continue from its
 /// `weights/last.ckpt` (whose config must equal `cfg`; the caller checks and reports diffs).
 pub fn train(
@@ -506,258 +782,96 @@ pub fn train(
     resume: bool,
     obs: &mut dyn Observer,
 ) -> Result<Outcome> {
-    let paths = RunPaths {
-        dir: run_dir.to_path_buf(),
-    };
-    let cfg_text = cfg.to_toml()?;
     let plain = crate::default_device();
-    let device = plain.clone().autodiff();
-    let net_cfg = cfg.model.to_burn();
-    net_cfg.check()?;
-    if !cfg.train.freeze.is_empty() && cfg.train.weights.is_empty() {
-        return Err(Error::Config {
-            key: "train.freeze".into(),
-            message: "freezing needs pre-trained weights (train.weights or --weights)".into(),
-        });
-    }
-    {
-        use crate::config::Part;
-        let b = net_cfg.branches;
-        let trainable = [
-            (Part::Camera, b.uses_camera()),
-            (Part::Leddar, b.uses_leddar()),
-            (Part::Head, true),
-        ];
-        if !trainable
-            .iter()
-            .any(|(p, present)| *present && !cfg.train.freeze.contains(p))
-        {
-            return Err(Error::Config {
-                key: "train.freeze".into(),
-                message: format!("freezes every part of a {b} model: nothing would train"),
-            });
-        }
-    }
+    let ctx = Ctx {
+        cfg,
+        cfg_text: cfg.to_toml()?,
+        net_cfg: cfg.model.to_burn(),
+        paths: RunPaths {
+            dir: run_dir.to_path_buf(),
+        },
+        run_id: run_dir
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default(),
+        run_split: Some(data.run_split.clone()),
+        device: plain.clone().autodiff(),
+        plain,
+    };
+    ctx.net_cfg.check()?;
+    check_freeze(cfg, ctx.net_cfg.branches)?;
 
     let start = if resume {
-        resume_from(cfg, &cfg_text, &paths, &device, &plain, obs)?
+        resume_from(cfg, &ctx.cfg_text, &ctx.paths, &ctx.device, &ctx.plain, obs)?
     } else {
-        start_fresh(cfg, &cfg_text, &paths, &net_cfg, &device)?
+        start_fresh(cfg, &ctx.cfg_text, &ctx.paths, &ctx.net_cfg, &ctx.device)?
     };
-    let Start {
-        model,
-        ema,
-        mut optim,
-        mut progress,
-        mut history,
-    } = start;
-    model.check_inputs(data.has_camera(), data.has_leddar())?;
-    let mut model = freeze(model, &cfg.train.freeze);
-    if !cfg.train.weights.is_empty() && progress.step == 0 {
-        obs.note(&format!(
-            "fine-tuning from {}{}",
-            cfg.train.weights,
-            if cfg.train.freeze.is_empty() {
-                String::new()
-            } else {
-                format!(
-                    " with {} frozen",
-                    cfg.train
-                        .freeze
-                        .iter()
-                        .map(|p| format!("{p:?}").to_lowercase())
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                )
-            }
-        ));
-    }
-    let mut ema = ema.map(|m| Ema::new(m, cfg.train.ema_decay, cfg.train.ema_tau));
-    if ema.is_some() {
-        obs.note(&format!(
-            "validating, keeping and exporting a moving average of the weights (decay {}, \
-             warm-up {} steps)",
-            cfg.train.ema_decay, cfg.train.ema_tau
-        ));
-    }
-    let run_id = run_dir
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let run_split = data.run_split.clone();
-    let header = |progress: Progress, decision_threshold: f64| Header {
-        format: "curbfuse-checkpoint".into(),
-        writer_version: env!("CARGO_PKG_VERSION").into(),
-        model: net_cfg.clone(),
-        preprocess: cfg.preprocess,
-        preprocess_version: curb_data::preprocess::PREPROCESS_VERSION,
-        run_config: cfg_text.clone(),
-        run_id: run_id.clone(),
-        progress,
-        run_split: Some(run_split.clone()),
-        decision_threshold,
-        sections: vec![],
+    start
+        .model
+        .check_inputs(data.has_camera(), data.has_leddar())?;
+    let mut run = Run {
+        model: freeze(start.model, &cfg.train.freeze),
+        ema: start
+            .ema
+            .map(|m| Ema::new(m, cfg.train.ema_decay, cfg.train.ema_tau)),
+        optim: start.optim,
+        progress: start.progress,
+        history: start.history,
     };
+    announce(cfg, &run, obs);
 
-    let bs = cfg.train.batch_size;
-    let epochs = cfg.train.epochs;
-    let time_base = history.rows.last().map_or(0.0, |r| r.time_s);
+    let time_base = run.history.rows.last().map_or(0.0, |r| r.time_s);
     let started = Instant::now();
     let mut best_report: Option<Report> = None;
     let mut early_stopped = false;
     let mut batch = Batch::default();
-
-    for epoch in progress.epoch..epochs {
-        data.redraw(cfg.train.seed, epoch)?;
-        let stage = cfg.stage(epoch);
-        let mut order: Vec<usize> = data
-            .train
-            .iter()
-            .copied()
-            .filter(|&i| stage.is_none_or(|s| s.accepts(&data.samples[i].tags)))
-            .collect();
-        if order.is_empty() {
-            return Err(Error::Data(format!(
-                "curriculum stage `{}` matches no train frame",
-                stage.map_or("", |s| s.name.as_str())
-            )));
-        }
-        order.shuffle(&mut epoch_rng(cfg.train.seed, epoch, 0x5348_5546));
-        let mut steps = order.len().div_ceil(bs);
-        if cfg.train.max_train_batches > 0 {
-            steps = steps.min(cfg.train.max_train_batches);
-        }
-        // The schedule's steps per epoch: that of the full train set, so stages do not bend it.
-        let mut spe = data.train.len().div_ceil(bs) as u64;
-        if cfg.train.max_train_batches > 0 {
-            spe = spe.min(cfg.train.max_train_batches as u64);
-        }
-        obs.epoch_start(epoch + 1, epochs, steps);
-        let (mut loss_sum, mut correct, mut seen) = (0.0f64, 0usize, 0usize);
-        let mut lr = 0.0;
-        let batches = data.batches(Some(epoch))?;
-        for (k, chunk) in order.chunks(bs).take(steps).enumerate() {
-            lr = cfg.lr_at(epoch, progress.step, spe);
-            batches.fill(chunk, &mut batch)?;
-            let (m, loss, ok) = train_step(model, &mut optim, &batch, lr, &device)?;
-            model = m;
-            if !loss.is_finite() {
-                return Err(Error::NonFinite {
-                    value: loss,
-                    epoch: epoch + 1,
-                    step: progress.step,
-                    kept: paths.last(),
-                });
-            }
-            progress.step += 1;
-            if let Some(e) = ema.as_mut() {
-                e.update(&model, progress.step)?;
-            }
-            loss_sum += loss as f64 * batch.n as f64;
-            correct += ok;
-            seen += batch.n;
-            obs.step(k + 1, loss_sum / seen as f64);
-        }
-
-        // Validation with BatchNorm's running stats, of the average when there is one.
-        let vm = ema
-            .as_ref()
-            .map_or_else(|| model.valid(), |e| e.model.clone());
-        let ev = evaluate_prepared(
-            &vm,
-            data,
-            &data.val,
-            cfg.preprocess,
-            &plain,
-            cfg.train.target_recall,
-        )?;
-        let val_loss = ev.mean_cross_entropy();
-        if !val_loss.is_finite() {
-            return Err(Error::NonFinite {
-                value: val_loss as f32,
-                epoch: epoch + 1,
-                step: progress.step,
-                kept: paths.last(),
-            });
-        }
-        let report = ev.report.clone();
-        let pos = report.class(Label::Positive);
-        let neg = report.class(Label::Negative);
-        let row = EpochRow {
-            epoch: epoch + 1,
-            time_s: time_base + started.elapsed().as_secs_f64(),
-            stage: stage.map_or_else(|| "all".to_string(), |s| s.name.clone()),
-            train_loss: loss_sum / seen.max(1) as f64,
-            train_acc: correct as f64 / seen.max(1) as f64,
-            val_loss,
-            val_acc: report.accuracy,
-            val_precision_pos: pos.precision,
-            val_recall_pos: pos.recall,
-            val_f1_pos: pos.f1,
-            val_precision_neg: neg.precision,
-            val_recall_neg: neg.recall,
-            val_f1_neg: neg.f1,
-            lr,
-        };
-        history.rows.push(row.clone());
-        progress.epoch = epoch + 1;
-        let improved = progress.best_val_loss.is_none_or(|b| val_loss < b);
+    for epoch in run.progress.epoch..cfg.train.epochs {
+        let (r, fit) = fit_epoch(&ctx, run, data, epoch, &mut batch, obs)?;
+        run = r;
+        let (vm, ev) = validate(&ctx, &run, data, epoch)?;
+        let row = epoch_row(
+            &ctx,
+            epoch,
+            time_base + started.elapsed().as_secs_f64(),
+            &fit,
+            &ev,
+        );
+        run.history.rows.push(row.clone());
+        let p = &mut run.progress;
+        p.epoch = epoch + 1;
+        let improved = p.best_val_loss.is_none_or(|b| row.val_loss < b);
         if improved {
-            progress.best_val_loss = Some(val_loss);
-            progress.best_epoch = epoch + 1;
-            progress.epochs_without_improvement = 0;
+            p.best_val_loss = Some(row.val_loss);
+            p.best_epoch = epoch + 1;
+            p.epochs_without_improvement = 0;
         } else {
-            progress.epochs_without_improvement += 1;
+            p.epochs_without_improvement += 1;
         }
-
-        let model_bytes = checkpoint::model_bytes(&vm)?;
-        let hist_bytes =
-            serde_json::to_vec(&history).map_err(|e| Error::Internal(format!("history: {e}")))?;
+        save_epoch(&ctx, &run, &vm, &ev, improved)?;
         if improved {
-            Checkpoint {
-                header: header(progress, ev.threshold),
-                sections: vec![("model".into(), model_bytes.clone())],
-            }
-            .write(&paths.best())?;
-            write_best_artifacts(run_dir, &ev, epoch + 1)?;
-            best_report = Some(report);
+            best_report = Some(ev.report);
         }
-        let optim_bytes = optim
-            .into_bytes()
-            .map_err(|e| Error::Internal(format!("serializing the optimizer: {e}")))?;
-        // `last` is written after `best`, so a `last` always has its `best` on disk.
-        let mut sections = vec![("model".into(), model_bytes)];
-        if ema.is_some() {
-            sections.push(("train_model".into(), checkpoint::model_bytes(&model)?));
-        }
-        sections.push(("optimizer".into(), optim_bytes.to_vec()));
-        sections.push(("history".into(), hist_bytes));
-        Checkpoint {
-            header: header(progress, ev.threshold),
-            sections,
-        }
-        .write(&paths.last())?;
-        write_results(run_dir, &history.rows)?;
         obs.epoch_end(&row, improved);
 
-        if cfg.train.patience > 0 && progress.epochs_without_improvement >= cfg.train.patience {
+        let p = &run.progress;
+        if cfg.train.patience > 0 && p.epochs_without_improvement >= cfg.train.patience {
             obs.note(&format!(
                 "early stop: val loss has not improved for {} epochs (best {:.5} at epoch {})",
-                progress.epochs_without_improvement,
-                progress.best_val_loss.unwrap_or(f64::NAN),
-                progress.best_epoch
+                p.epochs_without_improvement,
+                p.best_val_loss.unwrap_or(f64::NAN),
+                p.best_epoch
             ));
             early_stopped = true;
             break;
         }
     }
-    if best_report.is_none() && paths.best().is_file() {
+    if best_report.is_none() && ctx.paths.best().is_file() {
         best_report = read_metrics(run_dir);
     }
     Ok(Outcome {
         run_dir: run_dir.to_path_buf(),
-        rows: history.rows,
-        best_epoch: progress.best_epoch,
+        rows: run.history.rows,
+        best_epoch: run.progress.best_epoch,
         best_report,
         early_stopped,
     })

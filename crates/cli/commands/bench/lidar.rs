@@ -135,16 +135,12 @@ pub(crate) fn run(a: Args) -> anyhow::Result<()> {
     if let Some(dir) = &a.data {
         let r = measure_real(&a, dir)?;
         outln!(
-            "lidar detect on {} scans of {}: median of {} runs each, {} thread(s), {}",
+            "lidar detect on {} scans of {}: median of {} runs each, {} thread(s), {} build",
             r.len(),
             dir.display(),
             a.reps.max(1),
             a.threads,
-            if cfg!(debug_assertions) {
-                "dev profile (curb-lidar and its dependencies as in release)"
-            } else {
-                "release"
-            }
+            crate::build_profile()
         )?;
         for t in &r {
             outln!(
@@ -160,13 +156,9 @@ pub(crate) fn run(a: Args) -> anyhow::Result<()> {
         return Ok(());
     }
     let (npts, ig, rs) = measure(&a)?;
-    let profile = if cfg!(debug_assertions) {
-        "dev profile (curb-lidar and its dependencies as in release)"
-    } else {
-        "release"
-    };
+    let profile = crate::build_profile();
     outln!(
-        "lidar detect on synthetic HDL-64E frames: {} frames, {:.0} points/frame, {} thread(s), {profile}",
+        "lidar detect on synthetic HDL-64E frames: {} frames, {:.0} points/frame, {} thread(s), {profile} build",
         a.frames,
         npts,
         a.threads
