@@ -19,18 +19,12 @@ pub(crate) struct OpenModel {
     pub(crate) run_split: Option<RunSplit>,
 }
 
-/// Open a model for evaluation: `.onnx` → tract; anything else → burn weights (needs the
-/// `train` feature).
+/// Open a model for evaluation: `.onnx` → tract (a batch-1 plan, one state per thread);
+/// anything else → burn weights (needs the `train` feature).
 pub(crate) fn open_model(path: &Path, threads: usize) -> anyhow::Result<OpenModel> {
     if path.extension().is_some_and(|e| e == "onnx") {
-        let m = OnnxModel::load(
-            path,
-            curb_infer::InferOptions {
-                threads,
-                batch: None,
-            },
-        )
-        .map_err(bad_input)?;
+        let m =
+            OnnxModel::load(path, curb_infer::InferOptions::frames(threads)).map_err(bad_input)?;
         let run_split = m.meta().run_split.clone();
         return Ok(OpenModel {
             source: Box::new(m),

@@ -36,7 +36,8 @@ pub(crate) struct Args {
     /// `-`) is given. Frames are written as they are predicted.
     #[arg(long, value_name = "PATH", num_args = 0..=1, default_missing_value = "-")]
     pub(crate) json: Option<PathBuf>,
-    /// tract worker threads.
+    /// Threads: with --data, frames run side by side, one per thread; a single frame runs with
+    /// them all inside tract.
     #[arg(long, default_value_t = 1)]
     pub(crate) threads: usize,
     /// Decide at this threshold on p(positive) instead of the model's own (its
@@ -305,8 +306,8 @@ fn single(model: &mut OnnxModel, args: &Args, dump: &mut Dump) -> anyhow::Result
     Ok(frame(shown, None, None, logits, ms, threshold(model, args)))
 }
 
-/// Every frame of a dataset through the evaluation path, one frame per tract run, printed as it
-/// is predicted.
+/// Every frame of a dataset through the evaluation path, one frame per tract run (a frame for
+/// each worker at a time), printed as it is predicted.
 fn dataset(
     model: &mut OnnxModel,
     dir: &Path,
@@ -325,6 +326,7 @@ fn dataset(
     )
     .map_err(crate::eval::report_err)?;
     let samples = &chosen.selection.samples;
+    let workers = model.workers();
     let mut dump = dump;
     let mut failure: Option<anyhow::Error> = None;
     let mut observe = |done: BatchDone<'_>| -> eval::ObserverResult {
@@ -332,7 +334,10 @@ fn dataset(
             let logits: Vec<[f32; 2]> = done.predictions.iter().filter_map(|p| p.logits).collect();
             d.add(b, done.batch, &logits);
         }
-        let ms = done.took.as_secs_f64() * 1e3 / done.indices.len().max(1) as f64;
+        // The workers run their frames side by side: a frame's latency is the batch's time over
+        // the frames each worker ran.
+        let rounds = done.indices.len().div_ceil(workers).max(1);
+        let ms = done.took.as_secs_f64() * 1e3 / rounds as f64;
         for (&i, p) in done.indices.iter().zip(done.predictions) {
             let s = &samples[i];
             let image = s
@@ -356,7 +361,7 @@ fn dataset(
         Ok(())
     };
     let opts = EvalOptions {
-        batch_size: 1,
+        batch_size: workers,
         worst_errors: 0,
         threshold: Some(threshold),
         ..EvalOptions::default()
@@ -379,15 +384,19 @@ fn dataset(
 
 /// Run the command.
 pub(crate) fn run(args: Args) -> anyhow::Result<()> {
-    let mut model = OnnxModel::load(
-        &args.model,
+    // A plan made for batch 1: a dataset's frames run on one state per thread, a single frame
+    // with every thread inside its run.
+    let threads = args.threads.max(1);
+    let opts = if args.data.is_some() {
+        InferOptions::frames(threads)
+    } else {
         InferOptions {
-            threads: args.threads.max(1),
-            // Frames run one at a time: a plan made for batch 1.
+            threads,
+            workers: 1,
             batch: Some(1),
-        },
-    )
-    .map_err(bad_input)?;
+        }
+    };
+    let mut model = OnnxModel::load(&args.model, opts).map_err(bad_input)?;
     if let Some(t) = args.threshold {
         curb_data::contract::check_threshold(t)
             .map_err(|m| bad_input(anyhow::anyhow!("--threshold: {m}")))?;
@@ -413,7 +422,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
             printer.frame(&f)?;
         }
     }
-    printer.finish(model.threads())?;
+    printer.finish(threads)?;
     if let (Some(p), Some(d)) = (&args.dump, &dump) {
         d.write(p)?;
     }

@@ -38,7 +38,7 @@ pub(crate) struct Args {
     /// Frames per forward pass.
     #[arg(long, default_value_t = 32, alias = "batch")]
     pub(crate) batch_size: usize,
-    /// tract worker threads (ONNX models).
+    /// Threads for an ONNX model: frames run side by side, one plan state per thread.
     #[arg(long, default_value_t = 1)]
     pub(crate) threads: usize,
     /// Write confusion_matrix.png, val_errors.png, pr_curve.png and reliability.png into this

@@ -19,13 +19,18 @@ use curb_data::contract::{BATCH_DIM, Branches, IMAGE_INPUT, LOGITS_OUTPUT, Model
 /// How to run a model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct InferOptions {
-    /// Worker threads for tract's matrix kernels (1 = run on the calling thread, the device
-    /// default).
+    /// Threads inside one run, for tract's matrix kernels (1 = run on the calling thread, the
+    /// device default). Helps the latency of a single frame; for many frames `workers` scales
+    /// better.
     pub threads: usize,
+    /// Frames run in parallel: this many threads, each with its own state of the one optimized
+    /// plan, take contiguous shares of a batch (1 = every frame on the calling thread). Results
+    /// come back in frame order and do not depend on the count.
+    pub workers: usize,
     /// Specialize a graph whose batch axis is symbolic to this many frames before optimizing
-    /// (None = keep it symbolic). tract plans buffers and kernels for concrete shapes, so a plan
-    /// made for batch 1 runs single frames somewhat faster (5–10 % measured on FusionNet);
-    /// batches of another size are still accepted (run in chunks, zero-padded).
+    /// (None = keep it symbolic). tract plans buffers and kernels for concrete shapes; batches
+    /// of another size are still accepted (run in chunks of this size, the last zero-padded). A
+    /// symbolic plan runs a whole share of a batch at once.
     pub batch: Option<usize>,
 }
 
@@ -33,7 +38,20 @@ impl Default for InferOptions {
     fn default() -> Self {
         InferOptions {
             threads: 1,
+            workers: 1,
             batch: None,
+        }
+    }
+}
+
+impl InferOptions {
+    /// Many frames on `workers` threads: a plan made for batch 1, one state per worker (what
+    /// `val`, `predict --data` and `bench` run).
+    pub fn frames(workers: usize) -> Self {
+        InferOptions {
+            threads: 1,
+            workers: workers.max(1),
+            batch: Some(1),
         }
     }
 }
@@ -67,8 +85,16 @@ pub struct OnnxModel {
     /// `Some(n)` when the graph was exported with a fixed batch size `n` instead of `batch`.
     fixed_batch: Option<usize>,
     plan: Arc<TypedRunnableModel>,
-    state: TypedSimpleState,
+    /// One state of `plan` per worker (at least one).
+    states: Vec<TypedSimpleState>,
     threads: usize,
+}
+
+/// What a run needs besides its state: the file (for messages) and the graph's inputs.
+struct RunCtx<'a> {
+    path: &'a Path,
+    inputs: &'a [InputKind],
+    nodes: usize,
 }
 
 fn onnx_err(path: &Path, e: impl std::fmt::Debug) -> Error {
@@ -224,14 +250,16 @@ impl OnnxModel {
             .into_optimized()
             .and_then(|m| m.into_runnable_with_options(&run_opts))
             .map_err(|e| onnx_err(path, e))?;
-        let state = plan.spawn().map_err(|e| onnx_err(path, e))?;
+        let states = (0..opts.workers.max(1))
+            .map(|_| plan.spawn().map_err(|e| onnx_err(path, e)))
+            .collect::<Result<Vec<_>>>()?;
         Ok(OnnxModel {
             path: path.to_path_buf(),
             meta,
             inputs,
             fixed_batch: fixed,
             plan,
-            state,
+            states,
             threads,
         })
     }
@@ -251,9 +279,14 @@ impl OnnxModel {
         self.meta.preprocess()
     }
 
-    /// Worker threads used by tract.
+    /// Threads inside one run (tract's matrix kernels).
     pub fn threads(&self) -> usize {
         self.threads
+    }
+
+    /// Frames run in parallel (one plan state each).
+    pub fn workers(&self) -> usize {
+        self.states.len()
     }
 
     /// The model file.
@@ -271,19 +304,57 @@ impl OnnxModel {
         &self.plan
     }
 
-    /// Logits `[negative, positive]` of every frame in `batch`.
+    /// Logits `[negative, positive]` of every frame in `batch`, in frame order. With several
+    /// workers, each takes a contiguous share of the frames on its own state.
     pub fn run(&mut self, batch: &Batch) -> Result<Vec<[f32; 2]>> {
+        let ctx = RunCtx {
+            path: &self.path,
+            inputs: &self.inputs,
+            nodes: self.plan.model().nodes().len(),
+        };
+        let fixed = self.fixed_batch;
+        // A symbolic plan runs each worker's share at once.
+        let chunk = fixed.unwrap_or(batch.n.div_ceil(self.states.len()).max(1));
+        let runs = batch.n.div_ceil(chunk);
+        let workers = self.states.len().min(runs);
+        if workers <= 1 {
+            let mut out = Vec::with_capacity(batch.n);
+            run_share(
+                &ctx,
+                &mut self.states[0],
+                batch,
+                0..batch.n,
+                fixed,
+                &mut out,
+            )?;
+            return Ok(out);
+        }
+        // Whole runs to each worker, as evenly as they go.
+        let per = runs.div_ceil(workers) * chunk;
+        let shares: Vec<Result<Vec<[f32; 2]>>> = std::thread::scope(|scope| {
+            let handles: Vec<_> = self.states[..workers]
+                .iter_mut()
+                .enumerate()
+                .map(|(w, state)| {
+                    let ctx = &ctx;
+                    let range = (w * per).min(batch.n)..((w + 1) * per).min(batch.n);
+                    scope.spawn(move || {
+                        let mut out = Vec::with_capacity(range.len());
+                        run_share(ctx, state, batch, range, fixed, &mut out).map(|()| out)
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| {
+                    h.join()
+                        .unwrap_or_else(|_| Err(Error::Input("a worker thread panicked".into())))
+                })
+                .collect()
+        });
         let mut out = Vec::with_capacity(batch.n);
-        match self.fixed_batch {
-            None => self.run_chunk(batch, 0, batch.n, batch.n, &mut out, None)?,
-            Some(size) => {
-                let mut start = 0;
-                while start < batch.n {
-                    let len = size.min(batch.n - start);
-                    self.run_chunk(batch, start, len, size, &mut out, None)?;
-                    start += len;
-                }
-            }
+        for s in shares {
+            out.extend(s?);
         }
         Ok(out)
     }
@@ -300,9 +371,23 @@ impl OnnxModel {
         }
         let mut acc = Vec::new();
         let mut out = Vec::new();
+        let ctx = RunCtx {
+            path: &self.path,
+            inputs: &self.inputs,
+            nodes: self.plan.model().nodes().len(),
+        };
         for _ in 0..runs.max(1) {
             out.clear();
-            self.run_chunk(batch, 0, batch.n, padded, &mut out, Some(&mut acc))?;
+            run_chunk(
+                &ctx,
+                &mut self.states[0],
+                batch,
+                0,
+                batch.n,
+                padded,
+                &mut out,
+                Some(&mut acc),
+            )?;
         }
         let nodes = self.plan.model().nodes();
         let mut v: Vec<NodeTime> = acc
@@ -334,88 +419,110 @@ impl OnnxModel {
             .copied()
             .ok_or_else(|| Error::Input("model returned no logits".into()))
     }
+}
 
-    /// Run frames `start..start + len` of `batch`, zero-padded to `padded` frames.
-    fn run_chunk(
-        &mut self,
-        batch: &Batch,
-        start: usize,
-        len: usize,
-        padded: usize,
-        out: &mut Vec<[f32; 2]>,
-        node_ms: Option<&mut Vec<f64>>,
-    ) -> Result<()> {
-        if len == 0 {
-            return Ok(());
-        }
-        let path = self.path.clone();
-        let run_err = |e: tract_onnx::prelude::TractError| Error::Run {
-            path: path.clone(),
-            message: format!("{e:?}"),
-        };
-        let mut values = tvec![];
-        for kind in &self.inputs {
-            let (src, per, shape): (&[f32], usize, Vec<usize>) = match kind {
-                InputKind::Image => (&batch.images, IMAGE_PIXELS, vec![padded, 1, 225, 225]),
-                InputKind::Leddar => (&batch.leddar, N_CHANNELS, vec![padded, N_CHANNELS]),
-            };
-            if src.len() < (start + len) * per {
-                return Err(Error::Input(format!(
-                    "the batch holds {} values of input `{}` for {} frames, the model needs {per} \
-                     a frame",
-                    src.len(),
-                    match kind {
-                        InputKind::Image => IMAGE_INPUT,
-                        InputKind::Leddar => curb_data::contract::LEDDAR_INPUT,
-                    },
-                    batch.n
-                )));
-            }
-            let slice = &src[start * per..(start + len) * per];
-            let t = if padded == len {
-                TractTensor::from_shape(&shape, slice)
-            } else {
-                let mut v = slice.to_vec();
-                v.resize(padded * per, 0.0);
-                TractTensor::from_shape(&shape, &v)
-            }
-            .map_err(run_err)?;
-            values.push(TValue::from(t));
-        }
-        let res = match node_ms {
-            None => self.state.run(values).map_err(run_err)?,
-            Some(acc) => {
-                acc.resize(self.plan.model().nodes().len(), 0.0);
-                self.state
-                    .run_plan_with_eval(values, |ctx, st, node, input| {
-                        let t = std::time::Instant::now();
-                        let r = tract_onnx::tract_core::plan::eval(ctx, st, node, input);
-                        if let Some(a) = acc.get_mut(node.id) {
-                            *a += t.elapsed().as_secs_f64() * 1e3;
-                        }
-                        r
-                    })
-                    .map_err(run_err)?
-            }
-        };
-        let logits = res
-            .first()
-            .ok_or_else(|| Error::Input("model returned no output".into()))?;
-        let view = logits.to_plain_array_view::<f32>().map_err(run_err)?;
-        let flat: Vec<f32> = view.iter().copied().collect();
-        if flat.len() != padded * 2 {
-            return Err(Error::Run {
-                path: self.path.clone(),
-                message: format!(
-                    "logits have {} values for {padded} frames, expected {}",
-                    flat.len(),
-                    padded * 2
-                ),
-            });
-        }
-        out.extend(flat.chunks_exact(2).take(len).map(|c| [c[0], c[1]]));
-        Ok(())
+/// Run frames `start..start + len` of `batch`, zero-padded to `padded` frames.
+#[allow(clippy::too_many_arguments)]
+fn run_chunk(
+    ctx: &RunCtx<'_>,
+    state: &mut TypedSimpleState,
+    batch: &Batch,
+    start: usize,
+    len: usize,
+    padded: usize,
+    out: &mut Vec<[f32; 2]>,
+    node_ms: Option<&mut Vec<f64>>,
+) -> Result<()> {
+    if len == 0 {
+        return Ok(());
     }
+    let path = ctx.path.to_path_buf();
+    let run_err = |e: tract_onnx::prelude::TractError| Error::Run {
+        path: path.clone(),
+        message: format!("{e:?}"),
+    };
+    let mut values = tvec![];
+    for kind in ctx.inputs {
+        let (src, per, shape): (&[f32], usize, Vec<usize>) = match kind {
+            InputKind::Image => (&batch.images, IMAGE_PIXELS, vec![padded, 1, 225, 225]),
+            InputKind::Leddar => (&batch.leddar, N_CHANNELS, vec![padded, N_CHANNELS]),
+        };
+        if src.len() < (start + len) * per {
+            return Err(Error::Input(format!(
+                "the batch holds {} values of input `{}` for {} frames, the model needs {per} \
+                 a frame",
+                src.len(),
+                match kind {
+                    InputKind::Image => IMAGE_INPUT,
+                    InputKind::Leddar => curb_data::contract::LEDDAR_INPUT,
+                },
+                batch.n
+            )));
+        }
+        let slice = &src[start * per..(start + len) * per];
+        let t = if padded == len {
+            TractTensor::from_shape(&shape, slice)
+        } else {
+            let mut v = slice.to_vec();
+            v.resize(padded * per, 0.0);
+            TractTensor::from_shape(&shape, &v)
+        }
+        .map_err(run_err)?;
+        values.push(TValue::from(t));
+    }
+    let res = match node_ms {
+        None => state.run(values).map_err(run_err)?,
+        Some(acc) => {
+            acc.resize(ctx.nodes, 0.0);
+            state
+                .run_plan_with_eval(values, |ctx, st, node, input| {
+                    let t = std::time::Instant::now();
+                    let r = tract_onnx::tract_core::plan::eval(ctx, st, node, input);
+                    if let Some(a) = acc.get_mut(node.id) {
+                        *a += t.elapsed().as_secs_f64() * 1e3;
+                    }
+                    r
+                })
+                .map_err(run_err)?
+        }
+    };
+    let logits = res
+        .first()
+        .ok_or_else(|| Error::Input("model returned no output".into()))?;
+    let view = logits.to_plain_array_view::<f32>().map_err(run_err)?;
+    let flat: Vec<f32> = view.iter().copied().collect();
+    if flat.len() != padded * 2 {
+        return Err(Error::Run {
+            path: ctx.path.to_path_buf(),
+            message: format!(
+                "logits have {} values for {padded} frames, expected {}",
+                flat.len(),
+                padded * 2
+            ),
+        });
+    }
+    out.extend(flat.chunks_exact(2).take(len).map(|c| [c[0], c[1]]));
+    Ok(())
+}
+
+/// Run frames `range` of `batch` on `state`: in runs of the plan's fixed batch size (the last
+/// zero-padded), or all at once on a symbolic plan.
+fn run_share(
+    ctx: &RunCtx<'_>,
+    state: &mut TypedSimpleState,
+    batch: &Batch,
+    range: std::ops::Range<usize>,
+    fixed: Option<usize>,
+    out: &mut Vec<[f32; 2]>,
+) -> Result<()> {
+    let size = fixed.unwrap_or(range.len().max(1));
+    let mut start = range.start;
+    while start < range.end {
+        let len = size.min(range.end - start);
+        run_chunk(ctx, state, batch, start, len, size, out, None)?;
+        start += len;
+    }
+    Ok(())
 }
 
 impl curb_report::LogitsSource for OnnxModel {

@@ -260,18 +260,12 @@ fn runs_every_branch_single_and_batched() -> Result<()> {
 fn two_threads_give_the_same_logits() -> Result<()> {
     let dir = tmp();
     let path = write_model(dir.path(), &spec(Branches::Fusion))?;
-    let mut one = OnnxModel::load(
-        &path,
-        InferOptions {
-            threads: 1,
-            batch: None,
-        },
-    )?;
+    let mut one = OnnxModel::load(&path, InferOptions::default())?;
     let mut two = OnnxModel::load(
         &path,
         InferOptions {
             threads: 2,
-            batch: None,
+            ..InferOptions::default()
         },
     )?;
     assert_eq!(two.threads(), 2);
@@ -280,6 +274,71 @@ fn two_threads_give_the_same_logits() -> Result<()> {
         one.run_frame(Some(&f), Some(&l), &LeddarGeometry::default())?,
         two.run_frame(Some(&f), Some(&l), &LeddarGeometry::default())?,
     );
+    Ok(())
+}
+
+#[test]
+fn workers_return_every_frame_in_order_on_every_plan() -> Result<()> {
+    let dir = tmp();
+    let path = write_model(dir.path(), &spec(Branches::Fusion))?;
+    let mut fixed = spec(Branches::Fusion);
+    fixed.batch = Dim::N(2);
+    let fixed_dir = tmp();
+    let fixed_path = write_model(fixed_dir.path(), &fixed)?;
+    let pre = Preprocess::default();
+    let geometry = LeddarGeometry::default();
+    // 7 frames: shares of uneven size, and a last run of a fixed-batch plan that is padded.
+    let mut batch = Batch::new();
+    let mut want = Vec::new();
+    for k in 0..7 {
+        let (f, l) = (frame(k), leddar(k));
+        batch.push(Branches::Fusion, &pre, Some(&f), Some(&l), &geometry)?;
+        let img = pre.image.normalize(&f);
+        want.push(expected(
+            Branches::Fusion,
+            &img,
+            &pre.leddar.apply(&l, &geometry),
+        ));
+    }
+    let plans = [
+        (&path, None),
+        (&path, Some(1)),
+        (&path, Some(3)),
+        (&fixed_path, None),
+    ];
+    for (p, b) in plans {
+        for workers in [1, 2, 3, 8] {
+            let mut m = OnnxModel::load(
+                p,
+                InferOptions {
+                    workers,
+                    batch: b,
+                    ..InferOptions::default()
+                },
+            )?;
+            assert_eq!(m.workers(), workers);
+            let got = m.run(&batch)?;
+            assert_eq!(got.len(), 7, "plan {b:?}, {workers} workers");
+            for (g, w) in got.iter().zip(&want) {
+                assert_close(*g, *w);
+            }
+            // A batch smaller than the workers, and an empty one.
+            let mut two = Batch::new();
+            for k in 0..2 {
+                two.push(
+                    Branches::Fusion,
+                    &pre,
+                    Some(&frame(k)),
+                    Some(&leddar(k)),
+                    &geometry,
+                )?;
+            }
+            let got = m.run(&two)?;
+            assert_eq!(got.len(), 2);
+            assert_close(got[1], want[1]);
+            assert!(m.run(&Batch::new())?.is_empty());
+        }
+    }
     Ok(())
 }
 

@@ -1,5 +1,7 @@
-//! `curbfuse bench onnx --model FILE.onnx`: tract latency at batch 1 (median, p99) and throughput at
-//! batch 32, on deterministic pseudo-random inputs. bench/ort_bench.py measures onnxruntime on
+//! `curbfuse bench onnx --model FILE.onnx`: tract latency at batch 1 (median, p99) and throughput
+//! on batches of 32 frames (a batch-1 plan, one state per worker thread, as `val` and `predict
+//! --data` run; and for comparison a plan made for batch 32), on deterministic pseudo-random
+//! inputs. bench/ort_bench.py measures onnxruntime on
 //! the same file for the side-by-side ratio.
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -17,11 +19,12 @@ pub(crate) struct Args {
     /// Exported `.onnx` model: tract batch-1 latency (median, p99) and batch-32 throughput.
     #[arg(long)]
     model: PathBuf,
-    /// tract threads (1 = the device default).
+    /// Threads: the batch-1 latency runs one frame with this many tract threads, the
+    /// throughput this many workers with one frame each (1 = the device default).
     #[arg(long, default_value_t = 1)]
     threads: usize,
     /// Write the figures as JSON (`{"batch1_median_ms", "batch1_p99_ms", "batch32_fps",
-    /// "threads", "batch1_symbolic_median_ms"}`).
+    /// "threads", "batch1_symbolic_median_ms", "batch32_plan_fps", "profile"}`).
     #[arg(long)]
     json: Option<PathBuf>,
     /// Also time every node of tract's batch-1 plan and print where the time goes (per node and
@@ -37,12 +40,18 @@ pub(crate) struct BenchResult {
     pub(crate) batch1_median_ms: f64,
     /// 99th-percentile batch-1 latency, milliseconds (plan specialized to batch 1).
     pub(crate) batch1_p99_ms: f64,
-    /// Frames per second at batch 32 (plan specialized to batch 32).
+    /// Frames per second on batches of 32: the batch-1 plan, one state per worker.
     pub(crate) batch32_fps: f64,
-    /// tract worker threads.
+    /// Threads (of one run for the latency, workers for the throughput).
     pub(crate) threads: usize,
     /// Median batch-1 latency of the plan optimized with the batch axis left symbolic, ms.
     pub(crate) batch1_symbolic_median_ms: f64,
+    /// Frames per second at batch 32 on a plan specialized to batch 32 (`threads` tract
+    /// threads inside each run).
+    pub(crate) batch32_plan_fps: f64,
+    /// The build the figures come from: `release` (no debug assertions in curbfuse or its
+    /// dependencies) or `dev`.
+    pub(crate) profile: &'static str,
 }
 
 /// Deterministic inputs in [-1, 1] (xorshift), `n` frames.
@@ -107,30 +116,31 @@ pub(crate) fn throughput32(model: &mut OnnxModel) -> anyhow::Result<f64> {
 }
 
 /// Measure the model at `path`: batch-1 latency with a plan specialized to batch 1 (what
-/// `predict` runs on a device), batch-32 throughput with a plan specialized to 32, and batch-1
-/// latency of the symbolic-batch plan for comparison.
+/// `predict` runs on a device), throughput on batches of 32 with that plan and one state per
+/// worker (what `val` and `predict --data` run), and for comparison batch-1 latency of the
+/// symbolic-batch plan and throughput of a plan specialized to 32.
 pub(crate) fn measure(path: &Path, threads: usize) -> anyhow::Result<(BenchResult, OnnxModel)> {
-    let load = |batch| {
-        OnnxModel::load(
-            path,
-            InferOptions {
-                threads: threads.max(1),
-                batch,
-            },
-        )
-        .map_err(bad_input)
+    let threads = threads.max(1);
+    let load = |opts| OnnxModel::load(path, opts).map_err(bad_input);
+    let single = |batch| InferOptions {
+        threads,
+        workers: 1,
+        batch,
     };
-    let mut one = load(Some(1))?;
+    let mut one = load(single(Some(1)))?;
     let ms = latencies(&mut one)?;
-    let fps = throughput32(&mut load(Some(32))?)?;
-    let sym = latencies(&mut load(None)?)?;
+    let fps = throughput32(&mut load(InferOptions::frames(threads))?)?;
+    let sym = latencies(&mut load(single(None))?)?;
+    let plan32 = throughput32(&mut load(single(Some(32)))?)?;
     Ok((
         BenchResult {
             batch1_median_ms: percentile(&ms, 0.5),
             batch1_p99_ms: percentile(&ms, 0.99),
             batch32_fps: fps,
-            threads: one.threads(),
+            threads,
             batch1_symbolic_median_ms: percentile(&sym, 0.5),
+            batch32_plan_fps: plan32,
+            profile: crate::build_profile(),
         },
         one,
     ))
@@ -149,16 +159,21 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
 fn report(model: &Path, threads: usize, json: Option<&Path>, profile: bool) -> anyhow::Result<()> {
     let (r, mut m) = measure(model, threads)?;
     outln!(
-        "tract {} ({} model, {} thread(s)): batch 1 median {:.3} ms, p99 {:.3} ms ({:.0} frames/s); \
-         batch 32 {:.1} frames/s; batch 1 on the symbolic-batch plan {:.3} ms",
+        "tract {} ({} model, {} thread(s), {} build): batch 1 median {:.3} ms, p99 {:.3} ms \
+         ({:.0} frames/s); batches of 32 {:.1} frames/s (batch-1 plan, {} worker(s)); \
+         for comparison: batch 1 on the symbolic-batch plan {:.3} ms, a plan for batch 32 \
+         {:.1} frames/s",
         model.display(),
         m.branches(),
         r.threads,
+        r.profile,
         r.batch1_median_ms,
         r.batch1_p99_ms,
         1e3 / r.batch1_median_ms.max(1e-9),
         r.batch32_fps,
-        r.batch1_symbolic_median_ms
+        r.threads,
+        r.batch1_symbolic_median_ms,
+        r.batch32_plan_fps
     )?;
     if profile {
         print_profile(&mut m)?;
