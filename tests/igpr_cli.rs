@@ -14,10 +14,30 @@ const H: f64 = 0.9;
 
 /// One leddar.csv row: pavement up to `edge_m`, then `drop_m` lower; `empty` channels no echo.
 fn row(label: &str, ts: i64, edge_m: f64, drop_m: f64, empty: &[usize]) -> String {
-    let mut cells = vec![label.to_string(), "walk1".into(), ts.to_string()];
-    for (c, a) in ANGLES.iter().enumerate() {
+    row_of("walk1", &ANGLES, H, label, ts, edge_m, drop_m, empty)
+}
+
+/// [`row`] of session `session`, measured by a Leddar `height` m above the pavement with its
+/// channels `angles` degrees down.
+#[allow(clippy::too_many_arguments)]
+fn row_of(
+    session: &str,
+    angles: &[f64; 16],
+    height: f64,
+    label: &str,
+    ts: i64,
+    edge_m: f64,
+    drop_m: f64,
+    empty: &[usize],
+) -> String {
+    let mut cells = vec![label.to_string(), session.into(), ts.to_string()];
+    for (c, a) in angles.iter().enumerate() {
         let (s, t) = (a.to_radians().sin(), a.to_radians().tan());
-        let h = if H / t > edge_m { H + drop_m } else { H };
+        let h = if height / t > edge_m {
+            height + drop_m
+        } else {
+            height
+        };
         if empty.contains(&c) {
             cells.push(String::new());
         } else {
@@ -129,4 +149,58 @@ fn features_rejects_bad_params_file() {
         2,
     );
     assert!(err.contains("no_such_key"), "{err}");
+}
+
+#[test]
+fn features_use_each_sessions_own_leddar_mounting() {
+    // walk2 was recorded with the unit 1.1 m high and fanned 20°…50°: `[[leddar_sessions]]`.
+    let angles2: [f64; 16] = std::array::from_fn(|i| 20.0 + 2.0 * i as f64);
+    let tmp = tempdir();
+    let dir = tmp.path().join("ds");
+    let mut csv = leddar_header();
+    for r in [
+        row("negative", 0, 10.0, 0.0, &[]),
+        row_of("walk2", &angles2, 1.1, "negative", 100, 10.0, 0.0, &[]),
+        row_of("walk2", &angles2, 1.1, "positive", 200, 1.5, 0.12, &[]),
+    ] {
+        csv.push_str(&r);
+        csv.push('\n');
+    }
+    let list: Vec<String> = angles2.iter().map(|a| a.to_string()).collect();
+    let toml = format!(
+        "{HAND_DATASET_TOML}\n[[leddar_sessions]]\nsession = \"walk2\"\n\n[leddar_sessions.leddar]\nmount_height_m = 1.1\nchannel_depression_deg = [{}]\n",
+        list.join(", ")
+    );
+    write(&dir.join("dataset.toml"), &toml);
+    write(&dir.join("leddar.csv"), csv);
+    curbfuse_ok(tmp.path(), &["features", "--data", "ds", "--out", "f.csv"]);
+    let text = read(&tmp.path().join("f.csv"));
+    let rows: Vec<Vec<&str>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    let num = |r: &[&str], i: usize| -> f64 { r[i].parse().unwrap() };
+    // Flat pavement under either mounting: no step, a level ground (slope is column 10).
+    for r in &rows[..2] {
+        assert_eq!(r[3], "0", "{r:?}");
+        assert!(num(r, 10).abs() < 0.02, "slope {r:?}");
+    }
+    // walk2's 12 cm drop 1.5 m ahead, measured where it is.
+    let r = &rows[2];
+    assert_eq!(r[3], "1", "{r:?}");
+    assert!((num(r, 4) - 0.12).abs() < 0.015, "height {r:?}");
+    assert!((num(r, 5) - 1.5).abs() < 0.1, "distance {r:?}");
+    // A session's bad mounting is named as that session's entry.
+    let bad = toml.replace("mount_height_m = 1.1", "mount_height_m = -1.0");
+    write(&dir.join("dataset.toml"), bad);
+    let err = curbfuse_fails(
+        tmp.path(),
+        &["features", "--data", "ds", "--out", "g.csv"],
+        2,
+    );
+    assert!(
+        err.contains("dataset.toml:9: field `leddar_sessions[0].leddar.mount_height_m`"),
+        "{err}"
+    );
 }

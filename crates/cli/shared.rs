@@ -64,18 +64,40 @@ pub(crate) fn read_params(path: &Path) -> anyhow::Result<LeddarParams> {
     Ok(params)
 }
 
-/// Features of every Leddar frame of `ds`, in record order. Fails (bad input) on an invalid
-/// distance or geometry, naming the frame's line.
+/// The feature extractor for frames of `session`: its `[[leddar_sessions]]` mounting, else the
+/// dataset's `[leddar]`. Fails (bad input) on an invalid geometry, naming the table.
+pub(crate) fn session_extractor(
+    ds: &Dataset,
+    session: Option<&str>,
+    params: &LeddarParams,
+) -> anyhow::Result<FeatureExtractor> {
+    let own = session.filter(|s| ds.meta.leddar_sessions.iter().any(|e| e.session == *s));
+    FeatureExtractor::new(&ds.geometry_for_session(session), params.clone())
+        .with_context(|| match own {
+            Some(s) => format!("dataset.toml [[leddar_sessions]] session `{s}`"),
+            None => "dataset.toml [leddar]".to_string(),
+        })
+        .map_err(bad_input)
+}
+
+/// Features of every Leddar frame of `ds`, in record order, each with its session's mounting.
+/// Fails (bad input) on an invalid distance or geometry, naming the frame's line.
 pub(crate) fn dataset_features(
     ds: &Dataset,
     params: &LeddarParams,
 ) -> anyhow::Result<Vec<LeddarFeatures>> {
     let recs = leddar_records(ds)?;
-    let ex = FeatureExtractor::new(&ds.geometry(), params.clone())
-        .context("dataset.toml [leddar]")
-        .map_err(bad_input)?;
+    let mut extractors: std::collections::HashMap<Option<&str>, FeatureExtractor> =
+        std::collections::HashMap::new();
     recs.iter()
         .map(|r| {
+            let session = r.session.as_deref();
+            let ex = match extractors.entry(session) {
+                std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+                std::collections::hash_map::Entry::Vacant(e) => {
+                    e.insert(session_extractor(ds, session, params)?)
+                }
+            };
             ex.features(&r.distances)
                 .with_context(|| format!("Leddar frame at line {}", r.line))
                 .map_err(bad_input)

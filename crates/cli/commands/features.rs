@@ -6,10 +6,10 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use curb_data::{Dataset, LeddarRecord};
 use curb_igpr::leddar::FeatureStatus;
-use curb_igpr::{FeatureExtractor, LeddarFeatures, LeddarParams};
+use curb_igpr::{LeddarFeatures, LeddarParams};
 
 use crate::bad_input;
-use crate::shared::{dataset_features, leddar_records, read_params};
+use crate::shared::{dataset_features, leddar_records, read_params, session_extractor};
 
 /// Arguments of `curbfuse features`.
 #[derive(Debug, Clone, clap::Args)]
@@ -44,9 +44,6 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     };
     let ds = Dataset::open(&args.data)?;
     let recs = leddar_records(&ds)?;
-    let ex = FeatureExtractor::new(&ds.geometry(), params.clone())
-        .context("dataset.toml [leddar]")
-        .map_err(bad_input)?;
 
     if let Some(out) = &args.out {
         let t0 = std::time::Instant::now();
@@ -77,7 +74,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
                 recs.len()
             )));
         };
-        let a = ex
+        let a = session_extractor(&ds, rec.session.as_deref(), &params)?
             .analyse(&rec.distances)
             .with_context(|| format!("Leddar frame at line {}", rec.line))
             .map_err(bad_input)?;
