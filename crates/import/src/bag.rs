@@ -39,8 +39,10 @@ pub struct BagOptions {
     pub no_echo_range: Option<f32>,
 }
 
-fn read_bag(path: &Path) -> Result<Vec<u8>> {
-    std::fs::read(path).map_err(|e| Error::io(path, e))
+/// The messages of the bag at `path` in file order, streamed (the file is never held whole).
+fn messages(path: &Path) -> Result<mcap::io::MessageReader<std::io::BufReader<std::fs::File>>> {
+    let f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    Ok(mcap::io::MessageReader::new(std::io::BufReader::new(f)))
 }
 
 fn mcap_err(path: &Path, e: mcap::McapError) -> Error {
@@ -52,9 +54,8 @@ fn mcap_err(path: &Path, e: mcap::McapError) -> Error {
 
 /// The topics of the bag at `path` with their types and message counts.
 pub fn list_bag(path: &Path) -> Result<Vec<TopicInfo>> {
-    let buf = read_bag(path)?;
     let mut topics: BTreeMap<String, TopicInfo> = BTreeMap::new();
-    for m in mcap::MessageStream::new(&buf).map_err(|e| mcap_err(path, e))? {
+    for m in messages(path)? {
         let m = m.map_err(|e| mcap_err(path, e))?;
         let t = topics
             .entry(m.channel.topic.clone())
@@ -83,13 +84,12 @@ const SCAN: &str = "sensor_msgs/msg/LaserScan";
 
 /// Read the camera and Leddar streams of the bag at `path`.
 pub fn bag_streams(path: &Path, opts: &BagOptions) -> Result<Streams> {
-    let buf = read_bag(path)?;
     let mut camera = Vec::new();
     let mut leddar = Vec::new();
     let mut cam_i = 0usize;
     let mut led_i = 0usize;
     let mut seen: BTreeMap<String, String> = BTreeMap::new();
-    for m in mcap::MessageStream::new(&buf).map_err(|e| mcap_err(path, e))? {
+    for m in messages(path)? {
         let m = m.map_err(|e| mcap_err(path, e))?;
         let topic = &m.channel.topic;
         let schema = m
