@@ -43,6 +43,7 @@ enum MethodArg {
     Ransac,
 }
 
+/// Arguments of `curbfuse lidar detect`.
 #[derive(Debug, clap::Args)]
 pub(super) struct DetectArgs {
     /// A scan file or a directory of scans (its `velodyne/` subdirectory when present).

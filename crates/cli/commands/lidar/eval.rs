@@ -12,6 +12,7 @@ use super::{SensorArgs, lidar_err, params, scan_files, table, write};
 use crate::bad_input;
 use crate::progress::Progress;
 
+/// Arguments of `curbfuse lidar eval`.
 #[derive(Debug, clap::Args)]
 pub(super) struct EvalArgs {
     /// A `lidar simulate` directory (velodyne/*.bin + truth/*.json).

@@ -15,6 +15,7 @@ enum SceneArg {
     Mixed,
 }
 
+/// Arguments of `curbfuse lidar simulate`.
 #[derive(Debug, clap::Args)]
 pub(super) struct SimArgs {
     /// Output directory (velodyne/, truth/, scenes.json).
