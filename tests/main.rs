@@ -6,6 +6,7 @@ mod util;
 
 mod data_cli;
 mod eval_cli;
+mod gpu_cli;
 mod igpr_cli;
 mod import_cli;
 mod infer_cli;

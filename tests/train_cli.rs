@@ -47,7 +47,7 @@ fn results_without_time(run: &Path) -> Vec<String> {
 fn sections(path: &Path) -> (Vec<u32>, u64) {
     let trained =
         curb_model::Trained::load(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let batch = curb_model::bench::synthetic_batch(3);
+    let batch = curb_data::loader::Batch::synthetic(3, 1);
     let logits = trained
         .try_logits(&batch.images, &batch.leddar, batch.n)
         .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
@@ -289,7 +289,7 @@ fn a_weight_average_is_validated_kept_and_resumed() {
     let runs = check_resume(tmp.path(), &d, &cfg, "ema");
     // `last` holds the average (evaluated, exported) and the optimizer's weights apart.
     let last = runs.join("emafull/weights/last.ckpt");
-    let batch = curb_model::bench::synthetic_batch(3);
+    let batch = curb_data::loader::Batch::synthetic(3, 1);
     let logits = |section: &str| {
         let device = curb_model::default_device();
         curb_model::Trained::load_section(&last, section, &device)
@@ -329,6 +329,34 @@ fn config_errors_exit_2_naming_the_key() {
     assert!(err.contains("radar"), "{err}");
     let err = curbfuse_fails(tmp.path(), &["train", "--resume", "--name", "none"], 2);
     assert!(err.contains("last.ckpt"), "{err}");
+    // A device: misspelt, or a GPU backend this build does not contain.
+    let err = curbfuse_fails(tmp.path(), &["train", "--device", "gpu"], 2);
+    assert!(err.contains("`gpu`") && err.contains("cuda:N"), "{err}");
+    for (device, feature) in [("wgpu", "wgpu"), ("cuda:1", "cuda")] {
+        let choice: curb_model::DeviceChoice = device.parse().unwrap();
+        if choice.is_compiled_in() {
+            continue;
+        }
+        let err = curbfuse_fails(tmp.path(), &["train", "--device", device], 2);
+        assert!(
+            err.contains("train.device") && err.contains(&format!("--features {feature}")),
+            "{err}"
+        );
+        let p = tmp.path().join("device.toml");
+        write(&p, format!("[train]\ndevice = \"{device}\"\n"));
+        let err = curbfuse_fails(
+            tmp.path(),
+            &["train", "--config", &p.display().to_string()],
+            2,
+        );
+        assert!(err.contains("train.device"), "{err}");
+        let err = curbfuse_fails(
+            tmp.path(),
+            &["bench", "train", "--steps", "1", "--device", device],
+            2,
+        );
+        assert!(err.contains(&format!("--features {feature}")), "{err}");
+    }
 }
 
 #[test]

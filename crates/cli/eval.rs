@@ -19,40 +19,57 @@ pub(crate) struct OpenModel {
     pub(crate) run_split: Option<RunSplit>,
 }
 
-/// Open a model for evaluation: `.onnx` → tract (a batch-1 plan, one state per thread);
-/// anything else → burn weights (needs the `train` feature).
+/// Open a model for evaluation in a device build (no burn): an `.onnx` under tract, a batch-1
+/// plan with one state per thread.
+#[cfg(not(feature = "train"))]
 pub(crate) fn open_model(path: &Path, threads: usize) -> anyhow::Result<OpenModel> {
-    if path.extension().is_some_and(|e| e == "onnx") {
-        let m =
-            OnnxModel::load(path, curb_infer::InferOptions::frames(threads)).map_err(bad_input)?;
-        let run_split = m.meta().run_split.clone();
-        return Ok(OpenModel {
-            source: Box::new(m),
-            run_split,
-        });
-    }
-    #[cfg(feature = "train")]
-    {
-        let t = curb_model::Trained::load(path).map_err(|e| {
-            if e.is_bad_input() {
-                bad_input(e)
-            } else {
-                anyhow::Error::new(e)
-            }
-        })?;
-        let run_split = t.header.run_split.clone();
-        Ok(OpenModel {
-            source: Box::new(t),
-            run_split,
-        })
-    }
-    #[cfg(not(feature = "train"))]
-    {
-        Err(bad_input(anyhow::anyhow!(
+    match open_onnx(path, threads)? {
+        Some(m) => Ok(m),
+        None => Err(bad_input(anyhow::anyhow!(
             "{}: this curbfuse is a device build (no burn); give an exported .onnx model",
             path.display()
-        )))
+        ))),
     }
+}
+
+/// Open a model for evaluation: an `.onnx` under tract (a batch-1 plan, one state per thread;
+/// any `device` but `cpu` is refused for one), anything else as burn weights on `device`.
+#[cfg(feature = "train")]
+pub(crate) fn open_model_on(
+    path: &Path,
+    threads: usize,
+    device: curb_model::DeviceChoice,
+) -> anyhow::Result<OpenModel> {
+    if let Some(m) = open_onnx(path, threads)? {
+        if device != curb_model::DeviceChoice::Cpu {
+            return Err(bad_input(anyhow::anyhow!(
+                "--device {device}: {} is an ONNX model, which runs on tract's CPU plan; \
+                 `--device` applies to burn weights",
+                path.display()
+            )));
+        }
+        return Ok(m);
+    }
+    let on = curb_model::device::open(device).map_err(crate::shared::training::model_err)?;
+    let t = curb_model::Trained::load_on(path, &on).map_err(crate::shared::training::model_err)?;
+    let run_split = t.header.run_split.clone();
+    Ok(OpenModel {
+        source: Box::new(t),
+        run_split,
+    })
+}
+
+/// The `.onnx` model at `path` under tract, or `None` when `path` is not one.
+fn open_onnx(path: &Path, threads: usize) -> anyhow::Result<Option<OpenModel>> {
+    if path.extension().is_none_or(|e| e != "onnx") {
+        return Ok(None);
+    }
+    let m = OnnxModel::load(path, curb_infer::InferOptions::frames(threads)).map_err(bad_input)?;
+    let run_split = m.meta().run_split.clone();
+    Ok(Some(OpenModel {
+        source: Box::new(m),
+        run_split,
+    }))
 }
 
 /// Options of [`evaluate_dataset`].

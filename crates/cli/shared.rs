@@ -139,6 +139,14 @@ pub(crate) mod training {
     use crate::bad_input;
     use crate::progress::Progress;
 
+    /// Where training runs, for the start line: `2 threads` on the CPU, else the device.
+    pub(crate) fn where_it_runs(device: curb_model::DeviceChoice) -> String {
+        match device {
+            curb_model::DeviceChoice::Cpu => format!("{} threads", rayon::current_num_threads()),
+            d => format!("on {d}"),
+        }
+    }
+
     /// Map a curb-model error to the CLI's exit codes (2 for bad input).
     pub(crate) fn model_err(e: ModelError) -> anyhow::Error {
         if e.is_bad_input() {

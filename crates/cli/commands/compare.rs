@@ -18,6 +18,9 @@ pub(crate) struct Args {
     /// Seed (overrides `train.seed`).
     #[arg(long)]
     pub(crate) seed: Option<u64>,
+    /// Where burn runs: `cpu`, `wgpu`, `cuda`, `cuda:N` (overrides `train.device`).
+    #[arg(long)]
+    pub(crate) device: Option<curb_model::DeviceChoice>,
     /// Parent directory of comparisons.
     #[arg(long, default_value = "runs/compare")]
     pub(crate) project: PathBuf,
@@ -97,6 +100,9 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     }
     if let Some(s) = args.seed {
         cfg.train.seed = s;
+    }
+    if let Some(d) = args.device {
+        cfg.train.device = d;
     }
     // One pairing and split for all three: made with the fusion config, so every model sees the
     // same val frames (single-branch models use their half of each sample).

@@ -40,6 +40,10 @@ pub(crate) struct Args {
     /// Seed (overrides `train.seed`).
     #[arg(long)]
     pub(crate) seed: Option<u64>,
+    /// Where burn runs: `cpu`, `wgpu`, `cuda`, `cuda:N` (overrides `train.device`; GPU
+    /// backends need the build's `wgpu` or `cuda` feature). A run resumes on any device.
+    #[arg(long)]
+    pub(crate) device: Option<curb_model::DeviceChoice>,
     /// Parent directory of runs.
     #[arg(long, default_value = "runs/train")]
     pub(crate) project: PathBuf,
@@ -96,6 +100,9 @@ fn apply_overrides(cfg: &mut TrainConfig, args: &Args) {
     if let Some(s) = args.seed {
         cfg.train.seed = s;
     }
+    if let Some(d) = args.device {
+        cfg.train.device = d;
+    }
 }
 
 /// Run the command.
@@ -135,11 +142,11 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     let data_dir = dataset_dir(&cfg)?;
     curb_model::train::set_threads(cfg.train.threads);
     eprintln!(
-        "train: {} → {} ({}, {} threads)",
+        "train: {} → {} ({}, {})",
         data_dir.display(),
         run_dir.display(),
         cfg.model.to_burn().summary(),
-        rayon::current_num_threads()
+        crate::shared::training::where_it_runs(cfg.train.device)
     );
     let mut data = prepare(&data_dir, &cfg)?;
     eprintln!(

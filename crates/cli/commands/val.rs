@@ -41,6 +41,11 @@ pub(crate) struct Args {
     /// Threads for an ONNX model: frames run side by side, one plan state per thread.
     #[arg(long, default_value_t = 1)]
     pub(crate) threads: usize,
+    /// Where burn weights run: `cpu`, `wgpu`, `cuda`, `cuda:N` (GPU backends need the build's
+    /// `wgpu` or `cuda` feature); an `.onnx` model always runs on tract.
+    #[cfg(feature = "train")]
+    #[arg(long, default_value = "cpu")]
+    pub(crate) device: curb_model::DeviceChoice,
     /// Write confusion_matrix.png, val_errors.png, pr_curve.png and reliability.png into this
     /// directory.
     #[arg(long)]
@@ -78,6 +83,9 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
             "--target-recall must be in (0, 1], got {r}"
         )));
     }
+    #[cfg(feature = "train")]
+    let mut model = eval::open_model_on(&args.model, args.threads.max(1), args.device)?;
+    #[cfg(not(feature = "train"))]
     let mut model = eval::open_model(&args.model, args.threads.max(1))?;
     let opts = ValOptions {
         split: args.split,

@@ -36,6 +36,24 @@ impl Batch {
         Batch::default()
     }
 
+    /// `n` frames of seeded uniform values in [−1, 1] on both branches (already normalized),
+    /// labels alternating negative, positive: inputs for benchmarks and tests, not images of
+    /// anything.
+    pub fn synthetic(n: usize, seed: u64) -> Self {
+        use rand::Rng;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut draw =
+            |k: usize| -> Vec<f32> { (0..k).map(|_| rng.random_range(-1.0f32..=1.0)).collect() };
+        let images = draw(n * IMAGE_PIXELS);
+        let leddar = draw(n * N_CHANNELS);
+        Batch {
+            images,
+            leddar,
+            labels: (0..n).map(|i| i % 2).collect(),
+            n,
+        }
+    }
+
     /// Frames in the batch.
     pub fn len(&self) -> usize {
         self.n

@@ -9,12 +9,15 @@ use burn::optim::GradientsParams;
 use crate::config::TrainConfig;
 use crate::data::Batch;
 use crate::error::Result;
-use crate::model::{FusionNetConfig, IMAGE_SIZE, N_CHANNELS};
+use crate::model::FusionNetConfig;
 use crate::train::{batch_tensors, optimizer};
+use curb_gp::robust::median;
 
 /// Timings of one configuration, milliseconds per step (medians over the measured steps).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct StepTimes {
+    /// Where it ran (`cpu`, `wgpu`, `cuda:N`).
+    pub device: String,
     /// Frames per step.
     pub batch: usize,
     /// Threads of rayon's pool.
@@ -33,44 +36,23 @@ pub struct StepTimes {
     pub infer_images_per_s: f64,
 }
 
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    if v.is_empty() { 0.0 } else { v[v.len() / 2] }
-}
-
-/// A deterministic synthetic batch (values in [−1, 1], alternating labels).
-pub fn synthetic_batch(n: usize) -> Batch {
-    let px = IMAGE_SIZE * IMAGE_SIZE;
-    let mut s = 0x1234_5678u32;
-    let mut next = move || {
-        s ^= s << 13;
-        s ^= s >> 17;
-        s ^= s << 5;
-        (s as f32 / u32::MAX as f32) * 2.0 - 1.0
-    };
-    Batch {
-        images: (0..n * px).map(|_| next()).collect(),
-        leddar: (0..n * N_CHANNELS).map(|_| next()).collect(),
-        labels: (0..n).map(|i| i % 2).collect(),
-        n,
-    }
-}
-
-/// Time `steps` training steps of `net` at `batch` frames after `warmup` unmeasured steps, on
-/// rayon's current pool (see [`crate::train::set_threads`]).
+/// Time `steps` training steps of `net` at `batch` frames after `warmup` unmeasured steps on
+/// `device` (on the CPU: rayon's current pool, see [`crate::train::set_threads`]). Every step
+/// reads its loss and one updated weight back, so GPU work is waited for.
 pub fn bench_train_step(
     net: &FusionNetConfig,
     batch: usize,
     warmup: usize,
     steps: usize,
+    on: crate::DeviceChoice,
 ) -> Result<StepTimes> {
     net.check()?;
-    let plain = crate::default_device();
+    let plain = crate::device::open(on)?;
     let device = plain.clone().autodiff();
     device.seed(0);
     let mut model = net.init(&device);
     let mut optim = optimizer(&TrainConfig::default());
-    let b = synthetic_batch(batch);
+    let b = Batch::synthetic(batch, 0x1234_5678);
     let loss_fn = CrossEntropyLossConfig::new().init(&device);
     let (mut fw, mut bw, mut op, mut tot) = (vec![], vec![], vec![], vec![]);
     for i in 0..warmup + steps {
@@ -106,14 +88,15 @@ pub fn bench_train_step(
             inf.push(t0.elapsed().as_secs_f64() * 1e3);
         }
     }
-    let step_ms = median(&mut tot);
-    let inf_ms = median(&mut inf);
+    let step_ms = median(&tot);
+    let inf_ms = median(&inf);
     Ok(StepTimes {
+        device: on.to_string(),
         batch,
         threads: rayon::current_num_threads(),
-        forward_ms: median(&mut fw),
-        backward_ms: median(&mut bw),
-        optim_ms: median(&mut op),
+        forward_ms: median(&fw),
+        backward_ms: median(&bw),
+        optim_ms: median(&op),
         step_ms,
         images_per_s: batch as f64 / (step_ms / 1e3),
         infer_images_per_s: batch as f64 / (inf_ms / 1e3),

@@ -33,6 +33,7 @@
 //! | `train.ema_tau` | 2000 | the average's warm-up, optimizer steps | > 0 |
 //! | `train.seed` | 0 | weights, shuffling, pairing, augmentation | |
 //! | `train.threads` | 0 | CPU threads; 0 = all cores | 0..=256 |
+//! | `train.device` | "cpu" | where burn runs: `cpu`, `wgpu`, `cuda`, `cuda:N` (see [`crate::device`]); a run resumes on any device | compiled into this build |
 //! | `train.max_train_batches` | 0 | cap on steps per epoch (quick runs); 0 = all | |
 //! | `train.target_recall` | none | choose the decision threshold on the val split that reaches this positive recall; it goes into the checkpoint and the export | (0, 1] |
 //! | `train.weights` | "" | start from this checkpoint's weights (fine-tuning a pre-trained model); "" = fresh weights | |
@@ -192,6 +193,8 @@ pub struct TrainSection {
     pub seed: u64,
     /// CPU threads (0 = all cores).
     pub threads: usize,
+    /// Where burn runs (`cpu`, `wgpu`, `cuda[:N]`).
+    pub device: crate::DeviceChoice,
     /// Cap on optimizer steps per epoch (0 = all batches).
     pub max_train_batches: usize,
     /// Train more epochs when `epochs` would give fewer optimizer steps than this (0 = off).
@@ -236,6 +239,7 @@ impl Default for TrainSection {
             ema_tau: 2000.0,
             seed: 0,
             threads: 0,
+            device: crate::DeviceChoice::Cpu,
             max_train_batches: 0,
             min_steps: 6000,
             warmup_steps: 0,
@@ -461,6 +465,12 @@ impl TrainConfig {
             return Err(cfg_err(
                 "train.threads",
                 format!("must be in 0..=256, got {}", t.threads),
+            ));
+        }
+        if let Err(m) = t.device.check_compiled_in() {
+            return Err(cfg_err(
+                "train.device",
+                format!("{m}, or choose another with `--device`"),
             ));
         }
         self.preprocess

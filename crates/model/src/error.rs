@@ -51,6 +51,9 @@ pub enum Error {
         /// The checkpoint left untouched.
         kept: PathBuf,
     },
+    /// The requested device is not in this build, not present, or failed on first use.
+    #[error("device: {0}")]
+    Device(String),
     /// A file-system error.
     #[error(transparent)]
     Io(#[from] curb_fs::IoError),
@@ -75,6 +78,7 @@ impl Error {
                 | Error::CurbData(_)
                 | Error::Checkpoint { .. }
                 | Error::Resume { .. }
+                | Error::Device(_)
         )
     }
 }

@@ -10,16 +10,20 @@
 //! - [`train`]: the training loop and the run directory; validation goes through curb-report's
 //!   one evaluation path ([`curb_report::eval`]).
 //! - [`trained`]: [`Trained`] loads a checkpoint for evaluation and export.
+//! - [`device`]: [`DeviceChoice`] (`cpu`, `wgpu`, `cuda[:N]`) and opening it.
 //!
 //! The model I/O contract (tensor names, [`Branches`], metadata) comes from curb-data, so this
-//! crate does not depend on the tract runtime. Backend: burn-flex (pure-Rust CPU, multi-threaded
-//! through rayon's global pool), the only one this crate builds.
+//! crate does not depend on the tract runtime. Backends: burn-flex (pure-Rust CPU, multi-threaded
+//! through rayon's global pool) always; burn's wgpu and CUDA backends with the `wgpu` and
+//! `cuda` features. Checkpoints hold plain tensor data, so a run trained on one device resumes,
+//! evaluates and exports on another.
 
 pub mod bench;
 pub mod checkpoint;
 pub mod config;
 pub mod conv;
 pub mod data;
+pub mod device;
 pub mod ema;
 pub mod error;
 pub mod export;
@@ -29,11 +33,12 @@ pub mod train;
 pub mod trained;
 
 pub use config::TrainConfig;
+pub use device::DeviceChoice;
 pub use error::{Error, Result};
 pub use model::{Branches, FusionNet, FusionNetConfig};
 pub use trained::Trained;
 
-/// The device models run on: burn-flex on the CPU.
+/// The default device: burn-flex on the CPU.
 pub fn default_device() -> burn::prelude::Device {
     burn::prelude::Device::flex()
 }

@@ -364,7 +364,11 @@ fn resume_from(
                 run: run_dir.to_path_buf(),
                 message: format!("its checkpoint config does not parse: {e}"),
             })?;
-        let d = crate::config::diff(&old, cfg);
+        // Where a run trains is not part of its recipe: it resumes on any device and thread count.
+        let d: Vec<String> = crate::config::diff(&old, cfg)
+            .into_iter()
+            .filter(|k| !(k.starts_with("train.device:") || k.starts_with("train.threads:")))
+            .collect();
         if !d.is_empty() {
             return Err(Error::Resume {
                 run: run_dir.to_path_buf(),
@@ -482,9 +486,8 @@ fn start_fresh(
     std::fs::create_dir_all(run_dir.join("weights"))
         .map_err(|e| Error::io(run_dir.join("weights"), e))?;
     curb_data::write::write_atomic(&paths.config(), cfg_text.as_bytes())?;
-    device.seed(cfg.train.seed);
     let model = match cfg.train.weights.as_str() {
-        "" => net_cfg.init(device),
+        "" => fresh_weights(net_cfg, cfg.train.seed, device)?,
         w => pretrained(Path::new(w), cfg, net_cfg, device)?,
     };
     let ema = (cfg.train.ema_decay > 0.0).then(|| model.valid());
@@ -495,6 +498,23 @@ fn start_fresh(
         progress: Progress::default(),
         history: History::default(),
     })
+}
+
+/// Fresh weights from `seed`, drawn on burn-flex and then placed on `device`: one seed gives the
+/// same initial weights on every device (a GPU backend's own generator would draw others).
+fn fresh_weights(
+    net_cfg: &crate::model::FusionNetConfig,
+    seed: u64,
+    device: &Device,
+) -> Result<FusionNet> {
+    if crate::device::is_flex(device) {
+        device.seed(seed);
+        return Ok(net_cfg.init(device));
+    }
+    let cpu = Device::flex().autodiff();
+    cpu.seed(seed);
+    let bytes = checkpoint::model_bytes(&net_cfg.init(&cpu))?;
+    checkpoint::load_record_into(net_cfg.init(device), &bytes, Path::new("(fresh weights)"))
 }
 
 /// What every step of a run reads: the config, the run's paths and devices, and the header
@@ -782,7 +802,7 @@ pub fn train(
     resume: bool,
     obs: &mut dyn Observer,
 ) -> Result<Outcome> {
-    let plain = crate::default_device();
+    let plain = crate::device::open(cfg.train.device)?;
     let ctx = Ctx {
         cfg,
         cfg_text: cfg.to_toml()?,

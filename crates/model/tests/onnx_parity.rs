@@ -10,32 +10,24 @@ use curb_data::{GrayFrame, N_CHANNELS, Preprocess};
 use curb_infer::{Batch, InferOptions, OnnxModel};
 use curb_model::export::export_onnx;
 use curb_model::{Branches, FusionNet, FusionNetConfig};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 const TOL: f32 = 1e-4;
 
 type R<T> = std::result::Result<T, Box<dyn std::error::Error>>;
 
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f32 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        (self.0 >> 40) as f32 / (1u64 << 24) as f32
-    }
-}
-
 /// A curb-like gray frame: a vertical brightness gradient, a step edge at a frame-dependent row
 /// and texture noise.
 fn structured(seed: u64) -> GrayFrame {
-    let mut r = Rng(seed.wrapping_mul(0x9E37_79B9) | 1);
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
     let edge = 60 + (seed as usize * 37) % 120;
     GrayFrame(
         (0..IMAGE_PIXELS)
             .map(|i| {
                 let (y, x) = (i / 225, i % 225);
                 let base = if y > edge + x / 8 { 170.0 } else { 90.0 };
-                (base + 0.2 * y as f32 + 25.0 * r.next()).clamp(0.0, 255.0) as u8
+                (base + 0.2 * y as f32 + 25.0 * r.random::<f32>()).clamp(0.0, 255.0) as u8
             })
             .collect(),
     )
@@ -84,14 +76,18 @@ fn check(branches: Branches, batchnorm: bool, seed: u64) -> R<f32> {
     // Exporting traces the module on burn's capture device, which leaves BatchNorm's running
     // statistics there: compute every burn reference before exporting.
     let pre = Preprocess::default();
-    let mut rng = Rng(seed * 7919 + 13);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed * 7919 + 13);
     let mut worst = 0.0f32;
     // Random normalized inputs (batch 6), then structured frames through curb-data's
     // preprocessing (batch 5), each also frame by frame (batch 1).
     let mut random = Batch::new();
     for _ in 0..6 {
-        let img: Vec<f32> = (0..IMAGE_PIXELS).map(|_| rng.next() * 2.0 - 1.0).collect();
-        let led: Vec<f32> = (0..N_CHANNELS).map(|_| rng.next() * 4.0 - 1.0).collect();
+        let img: Vec<f32> = (0..IMAGE_PIXELS)
+            .map(|_| rng.random_range(-1.0f32..1.0))
+            .collect();
+        let led: Vec<f32> = (0..N_CHANNELS)
+            .map(|_| rng.random_range(-1.0f32..3.0))
+            .collect();
         random.push_normalized(branches, Some(img.as_slice()), Some(led.as_slice()))?;
     }
     let mut real = Batch::new();
@@ -99,7 +95,7 @@ fn check(branches: Branches, batchnorm: bool, seed: u64) -> R<f32> {
         let mut d = [None; N_CHANNELS];
         for (i, v) in d.iter_mut().enumerate() {
             if (i + s) % 6 != 0 {
-                *v = Some(0.8 + 0.15 * i as f32 + 0.3 * rng.next());
+                *v = Some(0.8 + 0.15 * i as f32 + 0.3 * rng.random::<f32>());
             }
         }
         real.push(

@@ -54,20 +54,16 @@ pub(crate) struct BenchResult {
     pub(crate) profile: &'static str,
 }
 
-/// Deterministic inputs in [-1, 1] (xorshift), `n` frames.
+/// Deterministic inputs in [-1, 1] ([`Batch::synthetic`]), `n` frames, for the model's branches.
 fn batch(model: &OnnxModel, n: usize, seed: u64) -> anyhow::Result<Batch> {
-    let mut s = seed | 1;
-    let mut next = || {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        (s >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
-    };
+    let s = Batch::synthetic(n, seed);
     let mut b = Batch::new();
-    for _ in 0..n {
-        let img: Vec<f32> = (0..IMAGE_PIXELS).map(|_| next()).collect();
-        let led: Vec<f32> = (0..N_CHANNELS).map(|_| next()).collect();
-        b.push_normalized(model.branches(), Some(img.as_slice()), Some(led.as_slice()))?;
+    for (img, led) in s
+        .images
+        .chunks_exact(IMAGE_PIXELS)
+        .zip(s.leddar.chunks_exact(N_CHANNELS))
+    {
+        b.push_normalized(model.branches(), Some(img), Some(led))?;
     }
     Ok(b)
 }

@@ -26,6 +26,10 @@ pub(crate) struct Args {
     /// BatchNorm after each conv.
     #[arg(long)]
     pub(crate) batchnorm: bool,
+    /// Where burn runs: `cpu`, `wgpu`, `cuda`, `cuda:N` (GPU backends need the build's
+    /// `wgpu` or `cuda` feature).
+    #[arg(long, default_value = "cpu")]
+    pub(crate) device: curb_model::DeviceChoice,
     /// Also write the numbers as JSON.
     #[arg(long)]
     pub(crate) json: Option<PathBuf>,
@@ -37,13 +41,23 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     let net = FusionNetConfig::new()
         .with_branches(args.branches)
         .with_batchnorm(args.batchnorm);
-    let t = curb_model::bench::bench_train_step(&net, args.batch_size, args.warmup, args.steps)?;
+    let t = curb_model::bench::bench_train_step(
+        &net,
+        args.batch_size,
+        args.warmup,
+        args.steps,
+        args.device,
+    )
+    .map_err(crate::shared::training::model_err)?;
+    let backend = match args.device {
+        curb_model::DeviceChoice::Cpu => format!("burn-flex, {} threads", t.threads),
+        d => format!("burn on {d}"),
+    };
     outln!(
-        "burn-flex train step, {} (batch {}, {} threads): {:.1} images/s ({:.1} ms/step: \
+        "train step, {} (batch {}, {backend}): {:.1} images/s ({:.1} ms/step: \
          forward+loss {:.1}, backward {:.1}, optimizer {:.1}); inference {:.1} images/s",
         net.summary(),
         t.batch,
-        t.threads,
         t.images_per_s,
         t.step_ms,
         t.forward_ms,
