@@ -131,8 +131,11 @@ fn features_plot_writes_a_png() {
 fn features_rejects_bad_params_file() {
     let tmp = tempdir();
     write_dataset(&tmp.path().join("ds"));
-    write(&tmp.path().join("p.toml"), "t_d = -1.0\n");
-    write(&tmp.path().join("q.toml"), "no_such_key = 1\n");
+    write(
+        &tmp.path().join("p.toml"),
+        "# iGPR\nt_m = 0.01\nt_d = -1.0\n",
+    );
+    write(&tmp.path().join("q.toml"), "# iGPR\nno_such_key = 1\n");
     let err = curbfuse_fails(
         tmp.path(),
         &[
@@ -140,7 +143,7 @@ fn features_rejects_bad_params_file() {
         ],
         2,
     );
-    assert!(err.contains("t_d"), "{err}");
+    assert!(err.contains("p.toml:3: key `t_d`: -1"), "{err}");
     let err = curbfuse_fails(
         tmp.path(),
         &[
@@ -148,7 +151,10 @@ fn features_rejects_bad_params_file() {
         ],
         2,
     );
-    assert!(err.contains("no_such_key"), "{err}");
+    assert!(
+        err.contains("q.toml:2: key `no_such_key`: unknown field"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -193,14 +199,13 @@ fn features_use_each_sessions_own_leddar_mounting() {
     assert!((num(r, 5) - 1.5).abs() < 0.1, "distance {r:?}");
     // A session's bad mounting is named as that session's entry.
     let bad = toml.replace("mount_height_m = 1.1", "mount_height_m = -1.0");
+    let line = bad.lines().position(|l| l.contains("= -1.0")).unwrap() + 1;
     write(&dir.join("dataset.toml"), bad);
     let err = curbfuse_fails(
         tmp.path(),
         &["features", "--data", "ds", "--out", "g.csv"],
         2,
     );
-    assert!(
-        err.contains("dataset.toml:9: field `leddar_sessions[0].leddar.mount_height_m`"),
-        "{err}"
-    );
+    let want = format!("dataset.toml:{line}: field `leddar_sessions[0].leddar.mount_height_m`");
+    assert!(err.contains(&want), "expected `{want}` in: {err}");
 }

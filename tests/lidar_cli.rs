@@ -129,7 +129,7 @@ fn params_file_and_format_errors_exit_2_naming_the_file() {
     );
     write(
         &d.path().join("p.toml"),
-        defaults.replace("max_height_m", "max_heigth_m"),
+        defaults.replace("\nmax_height_m", "\nmax_heigth_m"),
     );
     // A nuScenes-like scan: 5 floats a point, a size that is a multiple of 16 too.
     let mut b = Vec::new();
@@ -152,7 +152,13 @@ fn params_file_and_format_errors_exit_2_naming_the_file() {
         ],
         2,
     );
-    assert!(e.contains("p.toml") && e.contains("max_heigth_m"), "{e}");
+    let line = defaults
+        .lines()
+        .position(|l| l.starts_with("max_height_m"))
+        .unwrap()
+        + 1;
+    let want = format!("p.toml:{line}: key `candidates.max_heigth_m`: unknown parameter");
+    assert!(e.contains(&want), "expected `{want}` in: {e}");
     let e = curbfuse_fails(
         d.path(),
         &[

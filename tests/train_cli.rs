@@ -323,7 +323,10 @@ fn config_errors_exit_2_naming_the_key() {
             &["train", "--config", &p.display().to_string()],
             2,
         );
-        assert!(err.contains(key), "{text:?}: expected `{key}` in: {err}");
+        // The file, the line of the key and the key: a typo, a wrong type or a range.
+        let line = if key == "nope" { 1 } else { 2 };
+        let want = format!("bad.toml:{line}: key `{key}`");
+        assert!(err.contains(&want), "{text:?}: expected `{want}` in: {err}");
     }
     let err = curbfuse_fails(tmp.path(), &["train", "--branches", "radar"], 2);
     assert!(err.contains("radar"), "{err}");

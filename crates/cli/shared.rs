@@ -23,8 +23,7 @@ pub(crate) fn load_config(path: Option<&std::path::Path>) -> anyhow::Result<SimC
 /// are bad input (2); I/O and encoding failures are internal (1).
 pub(crate) fn sim_error(e: curb_sim::Error) -> anyhow::Error {
     match e {
-        curb_sim::Error::Config { .. }
-        | curb_sim::Error::ConfigParse { .. }
+        curb_sim::Error::Config(_)
         | curb_sim::Error::OutDirNotEmpty { .. }
         | curb_sim::Error::OutNotDir { .. } => bad_input(e),
         other => anyhow::Error::new(other),
@@ -54,14 +53,7 @@ pub(crate) fn read_params(path: &Path) -> anyhow::Result<LeddarParams> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("{}: cannot read", path.display()))
         .map_err(bad_input)?;
-    let params: LeddarParams = toml::from_str(&text)
-        .with_context(|| format!("{}: bad iGPR parameters", path.display()))
-        .map_err(bad_input)?;
-    // Range checks now, so the error names this file rather than the dataset.
-    FeatureExtractor::new(&curb_data::LeddarGeometry::default(), params.clone())
-        .with_context(|| format!("{}: bad iGPR parameters", path.display()))
-        .map_err(bad_input)?;
-    Ok(params)
+    LeddarParams::from_toml_str(&text, &path.display().to_string()).map_err(bad_input)
 }
 
 /// The feature extractor for frames of `session`: its `[[leddar_sessions]]` mounting, else the

@@ -235,26 +235,6 @@ fn indent(text: &str, pad: &str) -> String {
         .join("\n")
 }
 
-/// A Leddar mounting from a TOML file: a `[leddar]` table (as in dataset.toml) or its keys at
-/// the top level; checked as dataset.toml's is.
-fn read_geometry(path: &Path) -> anyhow::Result<curb_data::LeddarGeometry> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| bad_input(anyhow::anyhow!("{}: {e}", path.display())))?;
-    let value: toml::Value =
-        toml::from_str(&text).map_err(|e| bad_input(anyhow::anyhow!("{}: {e}", path.display())))?;
-    let table = value.get("leddar").cloned().unwrap_or(value);
-    let g: curb_data::LeddarGeometry = table.try_into().map_err(|e| {
-        bad_input(anyhow::anyhow!(
-            "{}: not a Leddar mounting (mount_height_m, channel_depression_deg): {e}",
-            path.display()
-        ))
-    })?;
-    curb_data::read::check_geometry(&g).map_err(|(field, m)| {
-        bad_input(anyhow::anyhow!("{}: leddar.{field}: {m}", path.display()))
-    })?;
-    Ok(g)
-}
-
 /// The decision threshold: `--threshold`, else the model's.
 fn threshold(model: &OnnxModel, args: &Args) -> f64 {
     args.threshold.unwrap_or(model.meta().decision_threshold)
@@ -284,7 +264,7 @@ fn single(model: &mut OnnxModel, args: &Args, dump: &mut Dump) -> anyhow::Result
     let t0 = Instant::now();
     let mut batch = Batch::new();
     let geometry = match &args.leddar_geometry {
-        Some(p) => read_geometry(p)?,
+        Some(p) => curb_data::read::read_geometry_toml(p).map_err(bad_input)?,
         None => curb_data::LeddarGeometry::default(),
     };
     batch.push(

@@ -365,27 +365,6 @@ fn open_file(path: &Path) -> Result<std::fs::File> {
     std::fs::File::open(path).map_err(|e| Error::io(path, e))
 }
 
-/// 1-based line of byte offset `pos` in `text`.
-fn line_of(text: &str, pos: usize) -> usize {
-    text.as_bytes()[..pos.min(text.len())]
-        .iter()
-        .filter(|&&b| b == b'\n')
-        .count()
-        + 1
-}
-
-/// 1-based line of the first `key = …` line in a TOML text (0 if not found).
-fn key_line(text: &str, key: &str) -> usize {
-    text.lines()
-        .position(|l| {
-            let l = l.trim_start();
-            l.strip_prefix(key)
-                .is_some_and(|rest| rest.trim_start().starts_with('='))
-        })
-        .map(|i| i + 1)
-        .unwrap_or(0)
-}
-
 /// Read and validate `dataset.toml` (unknown keys denied, `spec_version` = 1, Leddar geometry
 /// ranges).
 pub fn read_dataset_toml(path: &Path) -> Result<DatasetToml> {
@@ -395,19 +374,18 @@ pub fn read_dataset_toml(path: &Path) -> Result<DatasetToml> {
 
 /// [`read_dataset_toml`] on text already in memory; `path` names the file in errors.
 pub fn parse_dataset_toml(text: &str, path: &Path) -> Result<DatasetToml> {
-    let toml_err = |e: toml::de::Error| {
-        let line = e.span().map(|s| line_of(text, s.start)).unwrap_or(0);
-        let msg = e.message().to_string();
-        let field = msg
-            .split('`')
-            .nth(1)
-            .filter(|_| msg.contains('`'))
-            .unwrap_or("dataset.toml")
-            .to_string();
-        Error::invalid(path, line, field, msg)
+    let origin = path.display().to_string();
+    let src = curb_config::Source::new(&origin, text);
+    let toml_err = |e: curb_config::ConfigError| {
+        let field = if e.key().is_empty() {
+            "dataset.toml"
+        } else {
+            e.key()
+        };
+        Error::invalid(path, e.line(), field, e.message())
     };
     // Check the version first so a future spec's new keys are reported as a version problem.
-    let value: toml::Table = toml::from_str(text).map_err(toml_err)?;
+    let value: toml::Table = src.parse().map_err(toml_err)?;
     match value.get("spec_version") {
         None => {
             return Err(Error::invalid(
@@ -421,33 +399,30 @@ pub fn parse_dataset_toml(text: &str, path: &Path) -> Result<DatasetToml> {
         Some(v) => {
             return Err(Error::invalid(
                 path,
-                key_line(text, "spec_version"),
+                src.line_of("spec_version"),
                 "spec_version",
                 format!("unsupported spec_version {v}; this reader supports {SPEC_VERSION}"),
             ));
         }
     }
-    let meta: DatasetToml = toml::from_str(text).map_err(toml_err)?;
+    let meta: DatasetToml = src.parse().map_err(toml_err)?;
     if meta.name.trim().is_empty() {
         return Err(Error::invalid(
             path,
-            key_line(text, "name"),
+            src.line_of("name"),
             "name",
             "dataset name must not be empty",
         ));
     }
     if let Some(g) = &meta.leddar {
         check_geometry(g).map_err(|(field, msg)| {
-            Error::invalid(path, key_line(text, field), format!("leddar.{field}"), msg)
+            let key = format!("leddar.{field}");
+            Error::invalid(path, src.line_of(&key), key, msg)
         })?;
     }
     let mut seen = std::collections::HashSet::new();
     for (i, e) in meta.leddar_sessions.iter().enumerate() {
-        let quoted = format!("\"{}\"", e.session);
-        let line = text
-            .lines()
-            .position(|l| l.trim_start().starts_with("session") && l.contains(&quoted))
-            .map_or(0, |i| i + 1);
+        let line = src.line_of(&format!("leddar_sessions[{i}].session"));
         if e.session.trim().is_empty() {
             return Err(Error::invalid(
                 path,
@@ -465,15 +440,43 @@ pub fn parse_dataset_toml(text: &str, path: &Path) -> Result<DatasetToml> {
             ));
         }
         check_geometry(&e.leddar).map_err(|(field, msg)| {
-            Error::invalid(
-                path,
-                line,
-                format!("leddar_sessions[{i}].leddar.{field}"),
-                msg,
-            )
+            let key = format!("leddar_sessions[{i}].leddar.{field}");
+            Error::invalid(path, src.line_of(&key), key, msg)
         })?;
     }
     Ok(meta)
+}
+
+/// A Leddar mounting from a TOML file: a `[leddar]` table (as in dataset.toml) or its keys at the
+/// top level; checked as dataset.toml's is. Errors name the file, the line and the field.
+pub fn read_geometry_toml(path: &Path) -> Result<LeddarGeometry> {
+    #[derive(serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct Wrapped {
+        leddar: LeddarGeometry,
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let origin = path.display().to_string();
+    let src = curb_config::Source::new(&origin, &text);
+    let invalid = |e: curb_config::ConfigError| {
+        let field = if e.key().is_empty() {
+            "leddar"
+        } else {
+            e.key()
+        };
+        Error::invalid(path, e.line(), field, e.message())
+    };
+    let table: toml::Table = src.parse().map_err(invalid)?;
+    let (g, prefix) = if table.contains_key("leddar") {
+        (src.parse::<Wrapped>().map_err(invalid)?.leddar, "leddar.")
+    } else {
+        (src.parse::<LeddarGeometry>().map_err(invalid)?, "")
+    };
+    check_geometry(&g).map_err(|(field, msg)| {
+        let key = format!("{prefix}{field}");
+        Error::invalid(path, src.line_of(&key), key, msg)
+    })?;
+    Ok(g)
 }
 
 /// Validate a Leddar geometry: `(field, message)` on failure.
@@ -1091,14 +1094,31 @@ mod tests {
             e.contains("leddar_sessions[1].session") && e.contains("twice"),
             "{e}"
         );
+        // The second listing's line, not the first's.
+        let line = text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| l.contains("\"a\""))
+            .last()
+            .unwrap()
+            .0
+            + 1;
+        assert!(
+            e.starts_with(&format!("dataset.toml:{line}:")),
+            "line {line} named: {e}"
+        );
         let text = format!("{head}{}{}", entry("a", 0.7), entry("b", -1.0));
         let e = parse_dataset_toml(&text, path).unwrap_err().to_string();
         assert!(
             e.contains("leddar_sessions[1].leddar.mount_height_m"),
             "{e}"
         );
-        let line = text.lines().position(|l| l.contains("\"b\"")).unwrap() + 1;
-        assert!(e.contains(&format!(":{line}")), "line {line} named: {e}");
+        // The line of the value itself, in the second session's table.
+        let line = text.lines().position(|l| l.contains("= -1")).unwrap() + 1;
+        assert!(
+            e.starts_with(&format!("dataset.toml:{line}:")),
+            "line {line} named: {e}"
+        );
         Ok(())
     }
 

@@ -33,6 +33,7 @@
 //! assert!((f.step_height_m.unwrap_or(0.0) - 0.12).abs() < 0.015);
 //! Ok::<(), curb_igpr::Error>(())
 //! ```
+use curb_config::{ConfigError, Source};
 use curb_data::{LeddarDistances, LeddarGeometry, N_CHANNELS};
 use serde::{Deserialize, Serialize};
 
@@ -146,6 +147,26 @@ impl Default for LeddarParams {
             step_walker_points: 3,
             noise_prior_dof: 4.0,
             noise_scale_min: 0.5,
+        }
+    }
+}
+
+impl LeddarParams {
+    /// Parse a parameter file's TOML (missing keys take their defaults) and range-check it;
+    /// `origin` names the file. Unknown keys, wrong types and values out of range are errors
+    /// naming the file, the line and the key.
+    pub fn from_toml_str(text: &str, origin: &str) -> std::result::Result<Self, ConfigError> {
+        let src = Source::new(origin, text);
+        let params: LeddarParams = src.parse()?;
+        // The range checks are the extractor's; any mounting serves to run them.
+        match FeatureExtractor::new(&LeddarGeometry::default(), params.clone()) {
+            Ok(_) => Ok(params),
+            Err(Error::Gp(curb_gp::Error::InvalidHyperParameter {
+                name,
+                value,
+                reason,
+            })) => Err(src.locate(ConfigError::new(name, format!("{value}: {reason}")))),
+            Err(e) => Err(src.locate(ConfigError::new("", e.to_string()))),
         }
     }
 }

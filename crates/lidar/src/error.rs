@@ -68,14 +68,10 @@ pub enum Error {
         /// Cause.
         source: serde_json::Error,
     },
-    /// A parameter is out of range (`Params::check`).
-    #[error("invalid parameter `{name}`: {reason}")]
-    Param {
-        /// Parameter name.
-        name: &'static str,
-        /// Why it is rejected.
-        reason: String,
-    },
+    /// A parameter is out of range or a parameter file does not parse; it names the dotted
+    /// key, and the file and line when read from one.
+    #[error(transparent)]
+    Config(#[from] curb_config::ConfigError),
     /// A plot could not be drawn or saved.
     #[error("{path}: cannot draw plot: {message}")]
     Plot {

@@ -85,10 +85,7 @@ impl Igpr {
             .prior_mean(curb_gp::PriorMean::Zero)
             .profile_points(0)
             .check()
-            .map_err(|e| crate::Error::Param {
-                name: "igpr",
-                reason: e.to_string(),
-            })?;
+            .map_err(|e| curb_config::ConfigError::new("igpr", e.to_string()))?;
         Ok(Igpr { params })
     }
 }

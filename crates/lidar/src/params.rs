@@ -2,6 +2,8 @@
 //! refused, ranges checked, errors naming the file; [`defaults_toml`] prints the defaults.
 use std::path::Path;
 
+use curb_config::{ConfigError, Source};
+
 use crate::error::{Error, Result};
 use crate::pipeline::DetectParams;
 
@@ -26,16 +28,20 @@ fn unknown_keys(file: &toml::Table, known: &toml::Table, prefix: &str, out: &mut
 }
 
 /// Parse parameter TOML (`path` only names the file in errors): every key must be one of
-/// [`DetectParams`]'s (absent keys keep their defaults) and every value in range.
+/// [`DetectParams`]'s (absent keys keep their defaults) and every value in range; errors name the
+/// file, the line and the key.
 pub fn parse_params(path: &Path, text: &str) -> Result<DetectParams> {
-    let table: toml::Table = toml::from_str(text).map_err(|e| toml_err(path, text, e))?;
+    let origin = path.display().to_string();
+    let src = Source::new(&origin, text);
+    let table: toml::Table = src.parse()?;
     let known: toml::Table = toml::from_str(&defaults_toml()).unwrap_or_default();
     let mut unknown = Vec::new();
     unknown_keys(&table, &known, "", &mut unknown);
-    if !unknown.is_empty() {
-        return Err(Error::format(
-            path,
-            0,
+    // The first in the file is the one whose line the error gives.
+    unknown.sort_by_key(|k| src.line_of(k));
+    if let Some(first) = unknown.first() {
+        let e = ConfigError::new(
+            first.as_str(),
             format!(
                 "unknown parameter{} {} (`curbfuse lidar params` lists them)",
                 if unknown.len() > 1 { "s" } else { "" },
@@ -45,7 +51,8 @@ pub fn parse_params(path: &Path, text: &str) -> Result<DetectParams> {
                     .collect::<Vec<_>>()
                     .join(", ")
             ),
-        ));
+        );
+        return Err(src.locate(e).into());
     }
     // Lay the file over the defaults, so that a partial table (say `[profile.igpr.theta]` with
     // one key) keeps the defaults of the keys it leaves out.
@@ -56,14 +63,12 @@ pub fn parse_params(path: &Path, text: &str) -> Result<DetectParams> {
         .map_err(|e: toml::de::Error| {
             // The merged table has no spans: the file alone, read again, finds the line.
             match toml::from_str::<DetectParams>(text) {
-                Err(e2) if e2.message() == e.message() => toml_err(path, text, e2),
-                _ => Error::format(path, 0, e.message().to_string()),
+                Err(e2) if e2.message() == e.message() => src.toml_error(&e2),
+                _ => src.locate(ConfigError::new("", e.message().trim_end())),
             }
         })?;
     p.check().map_err(|e| match e {
-        Error::Param { name, reason } => {
-            Error::format(path, 0, format!("invalid parameter `{name}`: {reason}"))
-        }
+        Error::Config(e) => Error::Config(src.locate(e)),
         other => other,
     })?;
     Ok(p)
@@ -84,13 +89,6 @@ fn overlay(base: &mut toml::Table, top: toml::Table) {
             }
         }
     }
-}
-
-fn toml_err(path: &Path, text: &str, e: toml::de::Error) -> Error {
-    let line = e.span().map_or(0, |s| {
-        text[..s.start.min(text.len())].lines().count().max(1)
-    });
-    Error::format(path, line, e.message().to_string())
 }
 
 #[cfg(test)]
@@ -118,7 +116,7 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(
-            e.contains("u.toml") && e.contains("`profile.igpr.theta.lenght`"),
+            e.starts_with("u.toml:2: key `profile.igpr.theta.lenght`: unknown parameter"),
             "{e}"
         );
         let e = parse_params(
@@ -127,13 +125,21 @@ mod tests {
         )
         .unwrap_err()
         .to_string();
-        assert!(e.starts_with("t.toml:3:"), "{e}");
+        assert!(
+            e.starts_with("t.toml:3: key `candidates.max_height_m`"),
+            "{e}"
+        );
         let e = parse_params(Path::new("r.toml"), "[candidates]\nmax_height_m = -1.0\n")
             .unwrap_err()
             .to_string();
-        assert!(
-            e.contains("r.toml") && e.contains("candidates.max_height_m"),
-            "{e}"
-        );
+        assert_eq!(e, "r.toml:2: key `candidates.max_height_m`: must be > 0");
+        // A nested table's own check reports the key under its parent, on its line.
+        let e = parse_params(
+            Path::new("n.toml"),
+            "[profile]\nl_g_m = 2.0\n\n[profile.igpr.theta]\nlength = -3.0\n",
+        )
+        .unwrap_err()
+        .to_string();
+        assert_eq!(e, "n.toml:5: key `profile.igpr.theta.length`: must be > 0");
     }
 }

@@ -44,12 +44,12 @@ pub struct DetectParams {
 impl DetectParams {
     /// Validate before any work.
     pub fn check(&self) -> Result<()> {
-        self.profile.check()?;
-        let bad = |name: &'static str, reason: &str| {
-            Err(crate::Error::Param {
-                name,
-                reason: reason.into(),
-            })
+        self.profile.check().map_err(|e| match e {
+            crate::Error::Config(e) => crate::Error::Config(e.within("profile")),
+            other => other,
+        })?;
+        let bad = |name: &str, reason: &str| -> Result<()> {
+            Err(curb_config::ConfigError::new(name, reason).into())
         };
         let c = &self.candidates;
         let positive: [(&'static str, f64); 5] = [
@@ -76,32 +76,42 @@ impl DetectParams {
                 return bad(name, "must be ≥ 0");
             }
         }
-        if c.cluster_gap_deg > 30.0 || c.road_window_deg > 30.0 {
-            return bad(
-                "candidates.cluster_gap_deg/road_window_deg",
-                "must be ≤ 30°",
-            );
+        for (name, v) in [
+            ("candidates.cluster_gap_deg", c.cluster_gap_deg),
+            ("candidates.road_window_deg", c.road_window_deg),
+        ] {
+            if v > 30.0 {
+                return bad(name, "must be ≤ 30°");
+            }
         }
-        if c.min_cluster_points == 0 || c.min_road_points == 0 {
-            return bad(
-                "candidates.min_cluster_points/min_road_points",
-                "must be at least 1",
-            );
+        for (name, v) in [
+            ("candidates.min_cluster_points", c.min_cluster_points),
+            ("candidates.min_road_points", c.min_road_points),
+        ] {
+            if v == 0 {
+                return bad(name, "must be at least 1");
+            }
         }
         let r = &self.ransac;
-        if r.tolerance_m.is_nan()
-            || r.tolerance_m <= 0.0
-            || r.iterations == 0
-            || r.score_points == 0
-        {
-            return bad(
-                "ransac",
-                "tolerance_m must be > 0, iterations and score_points ≥ 1",
-            );
+        if !(r.tolerance_m > 0.0 && r.tolerance_m.is_finite()) {
+            return bad("ransac.tolerance_m", "must be > 0");
+        }
+        for (name, v) in [
+            ("ransac.iterations", r.iterations),
+            ("ransac.score_points", r.score_points),
+        ] {
+            if v == 0 {
+                return bad(name, "must be at least 1");
+            }
         }
         let f = &self.profile;
-        if !(f.floor_margin_m >= 0.0 && f.floor_per_m >= 0.0) {
-            return bad("profile.floor_margin_m/floor_per_m", "must be ≥ 0");
+        for (name, v) in [
+            ("profile.floor_margin_m", f.floor_margin_m),
+            ("profile.floor_per_m", f.floor_per_m),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return bad(name, "must be ≥ 0");
+            }
         }
         Ok(())
     }

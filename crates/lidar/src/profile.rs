@@ -7,7 +7,7 @@
 use rayon::prelude::*;
 
 use crate::cloud::Point;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::gp::{GroundFit, Igpr, IgprSettings};
 use crate::polar::{OUTSIDE, Partition, PolarGrid};
 
@@ -102,11 +102,8 @@ impl Default for ProfileParams {
 impl ProfileParams {
     /// Validate ranges before any work.
     pub fn check(&self) -> Result<()> {
-        let bad = |name, reason: &str| {
-            Err(Error::Param {
-                name,
-                reason: reason.into(),
-            })
+        let bad = |name: &str, reason: &str| -> Result<()> {
+            Err(curb_config::ConfigError::new(name, reason).into())
         };
         let g = &self.grid;
         if g.radii_m.len() < 2 || g.radii_m.windows(2).any(|w| w[1] <= w[0]) || g.radii_m[0] < 0.0 {
@@ -118,17 +115,22 @@ impl ProfileParams {
         if g.azimuth_bins < 4 {
             return bad("grid.azimuth_bins", "must be at least 4");
         }
-        if self.mount_height_m <= 0.0 || self.l_g_m <= 0.0 || self.obstacle_height_m <= 0.0 {
-            return bad("mount_height_m/l_g_m/obstacle_height_m", "must be > 0");
-        }
         let t = &self.igpr.theta;
-        if t.sigma_f <= 0.0
-            || t.length <= 0.0
-            || t.sigma_n <= 0.0
-            || self.igpr.ls <= 0.0
-            || self.igpr.max_iter == 0
-        {
-            return bad("igpr", "θ, ls and max_iter must be > 0");
+        for (name, v) in [
+            ("mount_height_m", self.mount_height_m),
+            ("l_g_m", self.l_g_m),
+            ("obstacle_height_m", self.obstacle_height_m),
+            ("igpr.theta.sigma_f", t.sigma_f),
+            ("igpr.theta.length", t.length),
+            ("igpr.theta.sigma_n", t.sigma_n),
+            ("igpr.ls", self.igpr.ls),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return bad(name, "must be > 0");
+            }
+        }
+        if self.igpr.max_iter == 0 {
+            return bad("igpr.max_iter", "must be ≥ 1");
         }
         Ok(())
     }

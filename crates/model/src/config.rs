@@ -292,55 +292,20 @@ pub struct TrainConfig {
     pub curriculum: Vec<Stage>,
 }
 
-/// `file line N: table.key` for a byte offset into TOML text: the key of the offset's line and
-/// the `[table]` (or `[[array]]`) header above it.
-fn key_at(text: &str, offset: usize, origin: &str) -> String {
-    let offset = offset.min(text.len());
-    let before = &text[..offset];
-    let line_no = before.matches('\n').count() + 1;
-    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
-    let line = text[line_start..].lines().next().unwrap_or("");
-    let table = before[..line_start]
-        .lines()
-        .rev()
-        .map(str::trim)
-        .find(|l| l.starts_with('['))
-        .map(|l| l.trim_matches(|c| c == '[' || c == ']').trim().to_string());
-    let key = line
-        .split_once('=')
-        .map(|(k, _)| k.trim().to_string())
-        .filter(|k| !k.is_empty() && !k.starts_with('['))
-        .unwrap_or_else(|| {
-            line.trim()
-                .trim_matches(|c| c == '[' || c == ']')
-                .to_string()
-        });
-    let dotted = match table {
-        Some(t) if !key.is_empty() && !line.trim().starts_with('[') => format!("{t}.{key}"),
-        _ => key,
-    };
-    format!("{origin} line {line_no}: {dotted}")
-}
-
 fn cfg_err(key: &str, message: impl Into<String>) -> Error {
-    Error::Config {
-        key: key.to_string(),
-        message: message.into(),
-    }
+    curb_config::ConfigError::new(key, message).into()
 }
 
 impl TrainConfig {
-    /// Parse TOML text; `origin` names the file in errors. Unknown keys and wrong types are
-    /// refused (the message shows the line and key); then [`TrainConfig::check`] runs.
+    /// Parse TOML text; `origin` names the file in errors. Unknown keys, wrong types and values
+    /// out of range ([`TrainConfig::check`]) are refused, naming the file, the line and the key.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self> {
-        let cfg: TrainConfig = toml::from_str(text).map_err(|e| Error::Config {
-            key: match e.span() {
-                Some(span) => key_at(text, span.start, origin),
-                None => origin.to_string(),
-            },
-            message: e.message().to_string(),
+        let src = curb_config::Source::new(origin, text);
+        let cfg: TrainConfig = src.parse()?;
+        cfg.check().map_err(|e| match e {
+            Error::Config(e) => Error::Config(src.locate(e)),
+            other => other,
         })?;
-        cfg.check()?;
         Ok(cfg)
     }
 
@@ -638,7 +603,7 @@ mod tests {
 
     fn key_of(r: Result<TrainConfig>) -> String {
         match r {
-            Err(Error::Config { key, message }) => format!("{key} | {message}"),
+            Err(Error::Config(e)) => format!("{} | {}", e.key(), e.message()),
             other => panic!("expected a config error, got {other:?}"),
         }
     }
@@ -660,7 +625,25 @@ mod tests {
             "[train]\nlr = \"big\"\n",
             "f.toml",
         ));
-        assert!(k.starts_with("f.toml line 2: train.lr"), "{k}");
+        assert!(k.starts_with("train.lr | invalid type"), "{k}");
+        // Every error, a wrong type or a value out of range, names the file and the line.
+        for text in [
+            "[train]\nlr = \"big\"\n",
+            "# run\n[train]\nepochs = 3\nlr = 5.0\n",
+        ] {
+            let e = TrainConfig::from_toml_str(text, "f.toml")
+                .unwrap_err()
+                .to_string();
+            let line = text.lines().position(|l| l.starts_with("lr")).unwrap() + 1;
+            assert!(
+                e.starts_with(&format!("f.toml:{line}: key `train.lr`: ")),
+                "{e}"
+            );
+        }
+        let e = TrainConfig::from_toml_str("[[curriculum]]\nname = \"a\"\nepochs = 0\n", "c.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("c.toml:3: key `curriculum[0].epochs`"), "{e}");
         let k = key_of(TrainConfig::from_toml_str("[train]\nlr = 5.0\n", "f.toml"));
         assert!(k.starts_with("train.lr"), "{k}");
         let k = key_of(TrainConfig::from_toml_str(

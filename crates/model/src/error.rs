@@ -4,14 +4,10 @@ use std::path::PathBuf;
 /// Errors of curb-model.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
-    /// A training/model config value is wrong (unknown key, wrong type, out of range).
-    #[error("config: {key}: {message}")]
-    Config {
-        /// The dotted key, e.g. `train.lr` (with the file in front when known).
-        key: String,
-        /// What is wrong.
-        message: String,
-    },
+    /// A training/model config value is wrong (unknown key, wrong type, out of range); it names
+    /// the dotted key, and the file and line when read from one.
+    #[error(transparent)]
+    Config(#[from] curb_config::ConfigError),
     /// A dataset problem the user must fix (wrapped curb-data errors keep their own type).
     #[error("data: {0}")]
     Data(String),
@@ -73,7 +69,7 @@ impl Error {
     pub fn is_bad_input(&self) -> bool {
         matches!(
             self,
-            Error::Config { .. }
+            Error::Config(_)
                 | Error::Data(_)
                 | Error::CurbData(_)
                 | Error::Checkpoint { .. }

@@ -58,9 +58,8 @@ impl FusionNetConfig {
     /// Check the widths (every width ≥ 1, 1–8 conv layers, ≥ 1 ANN layer); the message names the
     /// field.
     pub fn check(&self) -> crate::error::Result<()> {
-        let bad = |field: &str, msg: String| Error::Config {
-            key: format!("model.{field}"),
-            message: msg,
+        let bad = |field: &str, msg: String| -> Error {
+            curb_config::ConfigError::new(format!("model.{field}"), msg).into()
         };
         if self.branches.uses_camera() {
             if self.conv_channels.is_empty() || self.conv_channels.len() > 8 {
@@ -338,7 +337,7 @@ mod tests {
     fn check_names_the_field() {
         let c = FusionNetConfig::new().with_conv_channels(vec![]);
         match c.check() {
-            Err(Error::Config { key, .. }) => assert_eq!(key, "model.conv_channels"),
+            Err(Error::Config(e)) => assert_eq!(e.key(), "model.conv_channels"),
             other => panic!("expected a config error, got {other:?}"),
         }
         let c = FusionNetConfig::new()

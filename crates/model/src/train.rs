@@ -572,10 +572,11 @@ struct EpochFit {
 fn check_freeze(cfg: &TrainConfig, b: Branches) -> Result<()> {
     use crate::config::Part;
     if !cfg.train.freeze.is_empty() && cfg.train.weights.is_empty() {
-        return Err(Error::Config {
-            key: "train.freeze".into(),
-            message: "freezing needs pre-trained weights (train.weights or --weights)".into(),
-        });
+        return Err(curb_config::ConfigError::new(
+            "train.freeze",
+            "freezing needs pre-trained weights (train.weights or --weights)",
+        )
+        .into());
     }
     let trainable = [
         (Part::Camera, b.uses_camera()),
@@ -586,10 +587,11 @@ fn check_freeze(cfg: &TrainConfig, b: Branches) -> Result<()> {
         .iter()
         .any(|(p, present)| *present && !cfg.train.freeze.contains(p))
     {
-        return Err(Error::Config {
-            key: "train.freeze".into(),
-            message: format!("freezes every part of a {b} model: nothing would train"),
-        });
+        return Err(curb_config::ConfigError::new(
+            "train.freeze",
+            format!("freezes every part of a {b} model: nothing would train"),
+        )
+        .into());
     }
     Ok(())
 }

@@ -18,6 +18,9 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use curb_config::check::{int, int_interval, real, real_interval};
+use curb_config::{ConfigError, Source};
+
 use crate::error::{Error, Result};
 
 /// The whole simulator configuration (TOML; unknown keys are errors, missing keys take defaults).
@@ -269,47 +272,47 @@ impl VarietyConfig {
         *self == VarietyConfig::default()
     }
 
-    fn check(&self, c: &Checker<'_>) -> Result<()> {
-        c.interval("variety.exposure", self.exposure, 0.05, 20.0)?;
-        c.interval("variety.camera_noise", self.camera_noise, 0.0, 0.5)?;
-        c.interval("variety.gamma", self.gamma, 0.2, 5.0)?;
-        c.interval("variety.blur_probability", self.blur_probability, 0.0, 1.0)?;
-        c.interval_u("variety.max_blur_px", self.max_blur_px, 0, 64)?;
-        c.interval("variety.hfov_deg", self.hfov_deg, 10.0, 150.0)?;
-        c.interval("variety.camera_height_m", self.camera_height_m, 0.2, 3.0)?;
-        c.interval("variety.camera_pitch_deg", self.camera_pitch_deg, 0.0, 80.0)?;
-        c.interval("variety.vignetting", self.vignetting, 0.0, 0.95)?;
-        c.interval("variety.leddar_height_m", self.leddar_height_m, 0.1, 3.0)?;
-        c.interval(
+    fn check(&self) -> Result<()> {
+        real_interval("variety.exposure", self.exposure, 0.05, 20.0)?;
+        real_interval("variety.camera_noise", self.camera_noise, 0.0, 0.5)?;
+        real_interval("variety.gamma", self.gamma, 0.2, 5.0)?;
+        real_interval("variety.blur_probability", self.blur_probability, 0.0, 1.0)?;
+        int_interval("variety.max_blur_px", self.max_blur_px, 0, 64)?;
+        real_interval("variety.hfov_deg", self.hfov_deg, 10.0, 150.0)?;
+        real_interval("variety.camera_height_m", self.camera_height_m, 0.2, 3.0)?;
+        real_interval("variety.camera_pitch_deg", self.camera_pitch_deg, 0.0, 80.0)?;
+        real_interval("variety.vignetting", self.vignetting, 0.0, 0.95)?;
+        real_interval("variety.leddar_height_m", self.leddar_height_m, 0.1, 3.0)?;
+        real_interval(
             "variety.leddar_pitch_deg",
             self.leddar_pitch_deg,
             -30.0,
             30.0,
         )?;
-        c.interval("variety.range_offset_m", self.range_offset_m, -0.5, 0.5)?;
-        c.interval("variety.range_noise_m", self.range_noise_m, 0.0, 1.0)?;
-        c.interval(
+        real_interval("variety.range_offset_m", self.range_offset_m, -0.5, 0.5)?;
+        real_interval("variety.range_noise_m", self.range_noise_m, 0.0, 1.0)?;
+        real_interval(
             "variety.range_noise_per_m",
             self.range_noise_per_m,
             0.0,
             0.2,
         )?;
-        c.interval("variety.weak_amplitude", self.weak_amplitude, 0.0, 1.0e4)?;
-        c.interval(
+        real_interval("variety.weak_amplitude", self.weak_amplitude, 0.0, 1.0e4)?;
+        real_interval(
             "variety.dropout_probability",
             self.dropout_probability,
             0.0,
             1.0,
         )?;
-        c.interval(
+        real_interval(
             "variety.spurious_probability",
             self.spurious_probability,
             0.0,
             1.0,
         )?;
-        c.interval("variety.wet_reflectivity", self.wet_reflectivity, 0.0, 1.0)?;
-        c.interval("variety.litter_fraction", self.litter_fraction, 0.0, 1.0)?;
-        c.interval("variety.litter_height_m", self.litter_height_m, 0.0, 0.3)?;
+        real_interval("variety.wet_reflectivity", self.wet_reflectivity, 0.0, 1.0)?;
+        real_interval("variety.litter_fraction", self.litter_fraction, 0.0, 1.0)?;
+        real_interval("variety.litter_height_m", self.litter_height_m, 0.0, 0.3)?;
         Ok(())
     }
 }
@@ -426,88 +429,41 @@ impl NegativeWeights {
     }
 }
 
-/// Collects range errors with the origin of the configuration.
-struct Checker<'a> {
-    origin: &'a str,
-}
-
-impl Checker<'_> {
-    fn err(&self, key: &str, message: String) -> Error {
-        Error::Config {
-            origin: self.origin.to_string(),
-            key: key.to_string(),
-            message,
-        }
-    }
-
-    fn range(&self, key: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
-        if v.is_finite() && v >= lo && v <= hi {
-            Ok(())
-        } else {
-            Err(self.err(key, format!("{v} is outside [{lo}, {hi}]")))
-        }
-    }
-
-    fn range_u(&self, key: &str, v: u32, lo: u32, hi: u32) -> Result<()> {
-        if (lo..=hi).contains(&v) {
-            Ok(())
-        } else {
-            Err(self.err(key, format!("{v} is outside [{lo}, {hi}]")))
-        }
-    }
-
-    fn interval_u(&self, key: &str, v: [u32; 2], lo: u32, hi: u32) -> Result<()> {
-        self.range_u(key, v[0], lo, hi)?;
-        self.range_u(key, v[1], lo, hi)?;
-        if v[0] > v[1] {
-            return Err(self.err(key, format!("min {} is above max {}", v[0], v[1])));
-        }
-        Ok(())
-    }
-
-    fn interval(&self, key: &str, v: [f64; 2], lo: f64, hi: f64) -> Result<()> {
-        self.range(key, v[0], lo, hi)?;
-        self.range(key, v[1], lo, hi)?;
-        if v[0] > v[1] {
-            return Err(self.err(key, format!("min {} is above max {}", v[0], v[1])));
-        }
-        Ok(())
-    }
+/// A range error on the dotted `key`.
+fn bad(key: &str, message: String) -> Error {
+    ConfigError::new(key, message).into()
 }
 
 impl SimConfig {
-    /// Read a TOML file: unknown keys and wrong types are errors naming the key and line; the
-    /// result is range-checked with [`SimConfig::check`].
+    /// Read a TOML file: unknown keys, wrong types and values out of range are errors naming the
+    /// file, the line and the dotted key.
     pub fn load(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let cfg = Self::from_toml_str(&text).map_err(|message| Error::ConfigParse {
-            path: path.to_path_buf(),
-            message,
+        let origin = path.display().to_string();
+        let src = Source::new(&origin, &text);
+        let cfg: SimConfig = src.parse()?;
+        cfg.check().map_err(|e| match e {
+            Error::Config(e) => Error::Config(src.locate(e)),
+            other => other,
         })?;
-        cfg.check_with_origin(&path.display().to_string())?;
         Ok(cfg)
     }
 
-    /// Parse TOML text (no range check); the error text names the key and line.
-    pub fn from_toml_str(text: &str) -> std::result::Result<Self, String> {
-        toml::from_str(text).map_err(|e| e.to_string().trim_end().to_string())
+    /// Parse TOML text (no range check); the error names the line and the key.
+    pub fn from_toml_str(text: &str) -> std::result::Result<Self, ConfigError> {
+        Source::new("config", text).parse()
     }
 
     /// Range-check every value before any work; the error names the dotted key.
     pub fn check(&self) -> Result<()> {
-        self.check_with_origin("config")
-    }
-
-    fn check_with_origin(&self, origin: &str) -> Result<()> {
-        let c = Checker { origin };
         if self.name.trim().is_empty() {
-            return Err(c.err("name", "must not be empty".into()));
+            return Err(bad("name", "must not be empty".into()));
         }
-        c.range_u("frames_per_session", self.frames_per_session, 1, 100_000)?;
-        c.range_u("frame_interval_ms", self.frame_interval_ms, 1, 10_000)?;
-        c.range_u("leddar_jitter_ms", self.leddar_jitter_ms, 0, 40)?;
+        int("frames_per_session", self.frames_per_session, 1, 100_000)?;
+        int("frame_interval_ms", self.frame_interval_ms, 1, 10_000)?;
+        int("leddar_jitter_ms", self.leddar_jitter_ms, 0, 40)?;
         if self.leddar_jitter_ms * 2 >= self.frame_interval_ms {
-            return Err(c.err(
+            return Err(bad(
                 "leddar_jitter_ms",
                 format!(
                     "{} must be below half of frame_interval_ms ({})",
@@ -515,23 +471,23 @@ impl SimConfig {
                 ),
             ));
         }
-        c.range("positive_fraction", self.positive_fraction, 0.05, 0.95)?;
-        c.range_u("chunk_frames", self.chunk_frames, 1, 65_536)?;
+        real("positive_fraction", self.positive_fraction, 0.05, 0.95)?;
+        int("chunk_frames", self.chunk_frames, 1, 65_536)?;
 
         let cam = &self.camera;
-        c.range_u("camera.width", cam.width, 16, 4096)?;
-        c.range_u("camera.height", cam.height, 16, 4096)?;
-        c.range("camera.height_m", cam.height_m, 0.2, 3.0)?;
-        c.range("camera.pitch_deg", cam.pitch_deg, 0.0, 80.0)?;
-        c.range("camera.hfov_deg", cam.hfov_deg, 10.0, 150.0)?;
-        c.range("camera.noise", cam.noise, 0.0, 0.5)?;
-        c.range("camera.blur_probability", cam.blur_probability, 0.0, 1.0)?;
-        c.range_u("camera.max_blur_px", cam.max_blur_px, 0, 64)?;
+        int("camera.width", cam.width, 16, 4096)?;
+        int("camera.height", cam.height, 16, 4096)?;
+        real("camera.height_m", cam.height_m, 0.2, 3.0)?;
+        real("camera.pitch_deg", cam.pitch_deg, 0.0, 80.0)?;
+        real("camera.hfov_deg", cam.hfov_deg, 10.0, 150.0)?;
+        real("camera.noise", cam.noise, 0.0, 0.5)?;
+        real("camera.blur_probability", cam.blur_probability, 0.0, 1.0)?;
+        int("camera.max_blur_px", cam.max_blur_px, 0, 64)?;
 
         let l = &self.leddar;
-        c.range("leddar.mount_height_m", l.mount_height_m, 0.1, 3.0)?;
+        real("leddar.mount_height_m", l.mount_height_m, 0.1, 3.0)?;
         if l.channel_depression_deg.len() != curb_data::N_CHANNELS {
-            return Err(c.err(
+            return Err(bad(
                 "leddar.channel_depression_deg",
                 format!(
                     "needs exactly {} values, got {}",
@@ -542,28 +498,28 @@ impl SimConfig {
         }
         for &a in &l.channel_depression_deg {
             if !(a.is_finite() && a > 0.5 && a <= 90.0) {
-                return Err(c.err(
+                return Err(bad(
                     "leddar.channel_depression_deg",
                     format!("{a} is outside (0.5, 90]"),
                 ));
             }
         }
-        c.range("leddar.max_range_m", l.max_range_m, 1.0, 500.0)?;
-        c.range("leddar.range_noise_m", l.range_noise_m, 0.0, 1.0)?;
-        c.range("leddar.range_noise_per_m", l.range_noise_per_m, 0.0, 0.2)?;
-        c.range(
+        real("leddar.max_range_m", l.max_range_m, 1.0, 500.0)?;
+        real("leddar.range_noise_m", l.range_noise_m, 0.0, 1.0)?;
+        real("leddar.range_noise_per_m", l.range_noise_per_m, 0.0, 0.2)?;
+        real(
             "leddar.dropout_probability",
             l.dropout_probability,
             0.0,
             1.0,
         )?;
-        c.range(
+        real(
             "leddar.spurious_probability",
             l.spurious_probability,
             0.0,
             1.0,
         )?;
-        c.range(
+        real(
             "leddar.amplitude_threshold",
             l.amplitude_threshold,
             0.0,
@@ -571,47 +527,47 @@ impl SimConfig {
         )?;
 
         let s = &self.scene;
-        c.interval(
+        real_interval(
             "scene.positive_distance_m",
             s.positive_distance_m,
             0.3,
             20.0,
         )?;
-        c.range("scene.approach_max_deg", s.approach_max_deg, 0.0, 55.0)?;
-        c.interval("scene.curb_height_m", s.curb_height_m, 0.0, 0.5)?;
-        c.range(
+        real("scene.approach_max_deg", s.approach_max_deg, 0.0, 55.0)?;
+        real_interval("scene.curb_height_m", s.curb_height_m, 0.0, 0.5)?;
+        real(
             "scene.lowered_kerb_fraction",
             s.lowered_kerb_fraction,
             0.0,
             1.0,
         )?;
-        c.interval("scene.walk_speed_mps", s.walk_speed_mps, 0.05, 3.0)?;
-        c.range("scene.height_jitter_m", s.height_jitter_m, 0.0, 0.2)?;
-        c.range("scene.pitch_jitter_deg", s.pitch_jitter_deg, 0.0, 15.0)?;
-        c.range("scene.roll_jitter_deg", s.roll_jitter_deg, 0.0, 15.0)?;
-        c.range("scene.yaw_jitter_deg", s.yaw_jitter_deg, 0.0, 15.0)?;
+        real_interval("scene.walk_speed_mps", s.walk_speed_mps, 0.05, 3.0)?;
+        real("scene.height_jitter_m", s.height_jitter_m, 0.0, 0.2)?;
+        real("scene.pitch_jitter_deg", s.pitch_jitter_deg, 0.0, 15.0)?;
+        real("scene.roll_jitter_deg", s.roll_jitter_deg, 0.0, 15.0)?;
+        real("scene.yaw_jitter_deg", s.yaw_jitter_deg, 0.0, 15.0)?;
         let w = s.negative_weights.as_array();
         let names = ["side", "open", "wall", "stepdown", "driveway", "far"];
         for (v, n) in w.iter().zip(names) {
-            c.range(&format!("scene.negative_weights.{n}"), *v, 0.0, 1.0e6)?;
+            real(&format!("scene.negative_weights.{n}"), *v, 0.0, 1.0e6)?;
         }
         if w.iter().sum::<f64>() <= 0.0 {
-            return Err(c.err("scene.negative_weights", "all weights are zero".into()));
+            return Err(bad("scene.negative_weights", "all weights are zero".into()));
         }
-        c.range("scene.dusk_fraction", s.dusk_fraction, 0.0, 1.0)?;
-        c.range("scene.night_fraction", s.night_fraction, 0.0, 1.0)?;
+        real("scene.dusk_fraction", s.dusk_fraction, 0.0, 1.0)?;
+        real("scene.night_fraction", s.night_fraction, 0.0, 1.0)?;
         if s.dusk_fraction + s.night_fraction > 1.0 {
-            return Err(c.err(
+            return Err(bad(
                 "scene.night_fraction",
                 "dusk_fraction + night_fraction exceeds 1".into(),
             ));
         }
-        c.range("scene.wet_fraction", s.wet_fraction, 0.0, 1.0)?;
-        c.range("scene.leaves_fraction", s.leaves_fraction, 0.0, 1.0)?;
-        c.range("scene.cobble_fraction", s.cobble_fraction, 0.0, 1.0)?;
-        c.range("scene.obstacle_fraction", s.obstacle_fraction, 0.0, 1.0)?;
-        c.range("scene.shadow_fraction", s.shadow_fraction, 0.0, 1.0)?;
-        self.variety.check(&c)?;
+        real("scene.wet_fraction", s.wet_fraction, 0.0, 1.0)?;
+        real("scene.leaves_fraction", s.leaves_fraction, 0.0, 1.0)?;
+        real("scene.cobble_fraction", s.cobble_fraction, 0.0, 1.0)?;
+        real("scene.obstacle_fraction", s.obstacle_fraction, 0.0, 1.0)?;
+        real("scene.shadow_fraction", s.shadow_fraction, 0.0, 1.0)?;
+        self.variety.check()?;
         Ok(())
     }
 }
@@ -625,10 +581,7 @@ mod tests {
         let cfg = SimConfig::default();
         cfg.check()?;
         let text = toml::to_string(&cfg).expect("serialize");
-        let back = SimConfig::from_toml_str(&text).map_err(|m| Error::ConfigParse {
-            path: "inline".into(),
-            message: m,
-        })?;
+        let back = SimConfig::from_toml_str(&text)?;
         assert_eq!(back, cfg);
         Ok(())
     }
@@ -653,16 +606,9 @@ mod tests {
         cfg.variety.enabled = true;
         cfg.variety.hfov_deg = [60.0, 60.0];
         let text = toml::to_string(&cfg).expect("serialize");
-        let back = SimConfig::from_toml_str(&text).map_err(|m| Error::ConfigParse {
-            path: "inline".into(),
-            message: m,
-        })?;
+        let back = SimConfig::from_toml_str(&text)?;
         assert_eq!(back, cfg);
-        let bad = SimConfig::from_toml_str("[variety]\nenabled = true\nhfov_deg = [90.0, 60.0]\n")
-            .map_err(|m| Error::ConfigParse {
-                path: "inline".into(),
-                message: m,
-            })?;
+        let bad = SimConfig::from_toml_str("[variety]\nenabled = true\nhfov_deg = [90.0, 60.0]\n")?;
         let e = bad.check().expect_err("min above max accepted").to_string();
         assert!(e.contains("variety.hfov_deg"), "{e}");
         Ok(())
@@ -672,7 +618,7 @@ mod tests {
     fn unknown_key_is_named() {
         let e =
             SimConfig::from_toml_str("[camera]\nwidht = 10\n").expect_err("unknown key accepted");
-        assert!(e.contains("widht"), "{e}");
+        assert_eq!((e.line(), e.key()), (2, "camera.widht"), "{e}");
     }
 
     #[test]
@@ -682,5 +628,24 @@ mod tests {
         assert!(e.contains("camera.width"), "{e}");
         let cfg = SimConfig::from_toml_str("[leddar]\nchannel_depression_deg = [45.0]\n").unwrap();
         assert!(cfg.check().is_err());
+    }
+
+    #[test]
+    fn a_files_range_error_names_the_file_and_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("sim.toml");
+        std::fs::write(
+            &path,
+            "name = \"w\"\n\n[scene]\nwet_fraction = 0.2\nnight_fraction = 1.5\n",
+        )
+        .unwrap();
+        let e = SimConfig::load(&path)
+            .expect_err("night 1.5 accepted")
+            .to_string();
+        let want = format!(
+            "{}:5: key `scene.night_fraction`: 1.5 is outside [0, 1]",
+            path.display()
+        );
+        assert_eq!(e, want);
     }
 }

@@ -191,10 +191,8 @@ pub fn simulate(
         frames,
         config: cfg,
     };
-    let prov_text = toml::to_string_pretty(&prov).map_err(|e| Error::Config {
-        origin: "config".into(),
-        key: "(all)".into(),
-        message: e.to_string(),
+    let prov_text = toml::to_string_pretty(&prov).map_err(|e| {
+        curb_config::ConfigError::new("", format!("cannot write simulate.toml: {e}"))
     })?;
     let prov_path = out.join("simulate.toml");
     std::fs::write(&prov_path, prov_text).map_err(|e| Error::io(&prov_path, e))?;

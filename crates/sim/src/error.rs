@@ -1,4 +1,5 @@
-//! The one error type of curb-sim: configuration problems name the key, I/O problems the file.
+//! The one error type of curb-sim: configuration problems name the file, line and key, I/O
+//! problems the file.
 use std::path::PathBuf;
 
 /// Result alias for curb-sim.
@@ -7,24 +8,10 @@ pub type Result<T> = std::result::Result<T, Error>;
 /// Everything that can go wrong configuring the simulator or writing a dataset.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
-    /// A configuration value out of range; `key` is the dotted TOML key (e.g. `camera.width`).
-    #[error("{origin}: key `{key}`: {message}")]
-    Config {
-        /// Where the configuration came from (a file path or `built-in default`).
-        origin: String,
-        /// Dotted key of the offending value.
-        key: String,
-        /// What is wrong.
-        message: String,
-    },
-    /// A configuration file that does not parse (unknown key, wrong type, bad TOML).
-    #[error("{path}: {message}")]
-    ConfigParse {
-        /// The configuration file.
-        path: PathBuf,
-        /// The parser's message (names the key and the line).
-        message: String,
-    },
+    /// A configuration that does not parse (unknown key, wrong type, bad TOML) or holds a value
+    /// out of range; it names the file (once read from one), the line and the dotted key.
+    #[error(transparent)]
+    Config(#[from] curb_config::ConfigError),
     /// The output directory exists and is not empty.
     #[error("{path}: output directory is not empty (pass --exist-ok to write into it)")]
     OutDirNotEmpty {
