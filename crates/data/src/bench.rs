@@ -1,5 +1,6 @@
 //! Loader benchmark: frames/s of cache read + augmentation + normalization over the whole cache,
 //! and the peak resident memory (VmHWM) while iterating. Used by `curbfuse bench data`.
+use curb_fs::AtPath;
 use std::time::Instant;
 
 use crate::augment::AugmentConfig;
@@ -120,7 +121,7 @@ pub fn synthetic_loader_bench(
     use crate::spec::{CameraRecord, DatasetToml, Label, Tags};
     use crate::write::{CameraCsvWriter, write_dataset_toml};
     let root = work.join("bench-data");
-    std::fs::create_dir_all(root.join("img")).map_err(|e| Error::io(&root, e))?;
+    std::fs::create_dir_all(root.join("img")).at(&root)?;
     write_dataset_toml(
         &root,
         &DatasetToml {

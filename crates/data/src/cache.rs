@@ -7,6 +7,7 @@
 //! The key (FNV-1a 64) covers the dataset root, the camera.csv bytes, the preprocessing version
 //! and each image's size and modification time; any change builds a new file. The file is
 //! written to a temp name, fsynced and renamed, so a crash never leaves a bad cache.
+use curb_fs::AtPath;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::os::unix::fs::FileExt;
@@ -64,12 +65,12 @@ pub fn cache_key(ds: &Dataset) -> Result<u64> {
     h.write(root.to_string_lossy().as_bytes());
     h.write(&[0]);
     let csv_path = ds.root.join(CAMERA_CSV);
-    let csv = std::fs::read(&csv_path).map_err(|e| Error::io(&csv_path, e))?;
+    let csv = std::fs::read(&csv_path).at(&csv_path)?;
     h.write(&csv);
     h.write(&PREPROCESS_VERSION.to_le_bytes());
     for r in ds.camera.as_deref().unwrap_or(&[]) {
         let p = ds.image_path(r);
-        let m = std::fs::metadata(&p).map_err(|e| Error::io(&p, e))?;
+        let m = std::fs::metadata(&p).at(&p)?;
         h.write(&m.len().to_le_bytes());
         let t = m
             .modified()
@@ -112,14 +113,14 @@ impl FrameCache {
             progress(cam.len(), cam.len());
             return Ok(c);
         }
-        std::fs::create_dir_all(cache_dir).map_err(|e| Error::io(cache_dir, e))?;
+        std::fs::create_dir_all(cache_dir).at(cache_dir)?;
         let tmp = cache_dir.join(format!(".frames-{key:016x}.tmp-{}", std::process::id()));
         let built = Self::build(ds, &tmp, &want, progress);
         if let Err(e) = built {
             let _ = std::fs::remove_file(&tmp);
             return Err(e);
         }
-        std::fs::rename(&tmp, &path).map_err(|e| Error::io(&path, e))?;
+        std::fs::rename(&tmp, &path).at(&path)?;
         if let Ok(d) = File::open(cache_dir) {
             let _ = d.sync_all();
         }
@@ -151,9 +152,9 @@ impl FrameCache {
         progress: &dyn Fn(usize, usize),
     ) -> Result<()> {
         let cam = ds.camera.as_deref().unwrap_or(&[]);
-        let f = File::create(tmp).map_err(|e| Error::io(tmp, e))?;
+        let f = File::create(tmp).at(tmp)?;
         let mut w = BufWriter::with_capacity(1 << 20, f);
-        w.write_all(head).map_err(|e| Error::io(tmp, e))?;
+        w.write_all(head).at(tmp)?;
         progress(0, cam.len());
         for (k, chunk) in cam.chunks(CHUNK).enumerate() {
             let frames: Vec<Result<crate::GrayFrame>> = chunk
@@ -161,14 +162,14 @@ impl FrameCache {
                 .map(|r| load_gray_frame(&ds.image_path(r)))
                 .collect();
             for fr in frames {
-                w.write_all(&fr?.0).map_err(|e| Error::io(tmp, e))?;
+                w.write_all(&fr?.0).at(tmp)?;
             }
             progress((k * CHUNK + chunk.len()).min(cam.len()), cam.len());
         }
         let f = w
             .into_inner()
-            .map_err(|e| Error::io(tmp, std::io::Error::other(e.to_string())))?;
-        f.sync_all().map_err(|e| Error::io(tmp, e))
+            .map_err(|e| curb_fs::IoError::new(tmp, std::io::Error::other(e.to_string())))?;
+        Ok(f.sync_all().at(tmp)?)
     }
 
     /// Number of frames (= camera.csv rows).
@@ -200,8 +201,6 @@ impl FrameCache {
             });
         }
         let off = HEADER_LEN + (camera_index * IMAGE_PIXELS) as u64;
-        self.file
-            .read_exact_at(out, off)
-            .map_err(|e| Error::io(&self.path, e))
+        Ok(self.file.read_exact_at(out, off).at(&self.path)?)
     }
 }

@@ -85,9 +85,4 @@ impl Error {
             message: message.into(),
         }
     }
-
-    /// Shorthand for [`Error::Io`].
-    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io(curb_fs::IoError::new(path, source))
-    }
 }

@@ -15,6 +15,7 @@
 //! bit 0 set, distance ≥ 0 and within the configured range) wins; a channel without one is no
 //! echo. Distances are metres, except for recordings made over CAN (protocol 5), which carry
 //! the sensor's CAN distance unit given by property 0xAA1017.
+use curb_fs::AtPath;
 use std::collections::HashMap;
 use std::path::Path;
 
@@ -201,7 +202,7 @@ pub fn read_ljr(
 /// Read and parse the LJR record at `path` (any device type the reader knows the channel
 /// count of).
 pub fn read_ljr_recording(path: &Path, max_range_m: f64) -> Result<LjrRecording> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = std::fs::read(path).at(path)?;
     parse_ljr(&bytes, path, max_range_m)
 }
 

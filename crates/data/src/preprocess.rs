@@ -15,6 +15,7 @@
 //! inputs are the heights at fixed forward distances `x0_m + k·dx_m` (k = 0..15), interpolated
 //! linearly between echoes and held beyond the first and last, clipped to ±`clip_m` and divided
 //! by `scale_m`. The inputs then mean the same whatever the mounting height and channel fan.
+use curb_fs::AtPath;
 use std::path::Path;
 
 use image::{DynamicImage, GrayImage, imageops::FilterType};
@@ -254,7 +255,7 @@ fn height_at(pts: &[(f64, f64)], x: f64) -> f64 {
 /// Decode an image file (PNG or JPEG; format detected from the content) and reduce it to the
 /// model's gray 225×225 frame. Corrupt, truncated or 0×0 images are [`Error::Image`].
 pub fn load_gray_frame(path: &Path) -> Result<GrayFrame> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = std::fs::read(path).at(path)?;
     decode_gray_frame(&bytes, path)
 }
 

@@ -1,5 +1,6 @@
 //! Reading and validating a walker-dataset v1 directory (`dataset.toml`, `camera.csv`,
 //! `leddar.csv`, LJR records). Every rejection names file, line and field.
+use curb_fs::AtPath;
 use std::collections::{BTreeMap, HashMap};
 use std::io::Read;
 use std::path::{Component, Path, PathBuf};
@@ -249,7 +250,7 @@ impl Dataset {
 
 /// Decode one image fully (PNG/JPEG) and check it has no zero dimension.
 pub fn verify_image(path: &Path) -> Result<()> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = std::fs::read(path).at(path)?;
     let img = image::load_from_memory(&bytes).map_err(|e| Error::Image {
         path: path.to_path_buf(),
         message: e.to_string(),
@@ -362,13 +363,13 @@ impl std::fmt::Display for DatasetSummary {
 }
 
 fn open_file(path: &Path) -> Result<std::fs::File> {
-    std::fs::File::open(path).map_err(|e| Error::io(path, e))
+    Ok(std::fs::File::open(path).at(path)?)
 }
 
 /// Read and validate `dataset.toml` (unknown keys denied, `spec_version` = 1, Leddar geometry
 /// ranges).
 pub fn read_dataset_toml(path: &Path) -> Result<DatasetToml> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = std::fs::read_to_string(path).at(path)?;
     parse_dataset_toml(&text, path)
 }
 
@@ -455,7 +456,7 @@ pub fn read_geometry_toml(path: &Path) -> Result<LeddarGeometry> {
     struct Wrapped {
         leddar: LeddarGeometry,
     }
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = std::fs::read_to_string(path).at(path)?;
     let origin = path.display().to_string();
     let src = curb_config::Source::new(&origin, &text);
     let invalid = |e: curb_config::ConfigError| {

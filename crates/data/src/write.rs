@@ -6,6 +6,7 @@
 //! Rust's shortest round-trip form (`f32` → text → the same `f32`), a no-echo channel as an empty
 //! cell. Files are written to a temporary name and renamed into place by `finish()`, so a crash
 //! never leaves a half-written CSV under the real name.
+use curb_fs::AtPath;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
@@ -38,7 +39,7 @@ pub fn write_dataset_toml(root: &Path, meta: &DatasetToml) -> Result<()> {
     let path = root.join(DATASET_TOML);
     let text = toml::to_string_pretty(meta)
         .map_err(|e| Error::invalid(&path, 0, "dataset.toml", e.to_string()))?;
-    std::fs::create_dir_all(root).map_err(|e| Error::io(root, e))?;
+    std::fs::create_dir_all(root).at(root)?;
     write_atomic(&path, text.as_bytes())
 }
 
@@ -58,10 +59,10 @@ struct AtomicCsv {
 impl AtomicCsv {
     fn create(path: PathBuf, header: &[String]) -> Result<Self> {
         if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+            std::fs::create_dir_all(dir).at(dir)?;
         }
         let tmp = curb_fs::tmp_path(&path);
-        let f = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+        let f = File::create(&tmp).at(&tmp)?;
         let mut w = csv::WriterBuilder::new()
             .has_headers(false)
             .from_writer(BufWriter::new(f));
@@ -85,19 +86,19 @@ impl AtomicCsv {
         let AtomicCsv { path, tmp, w, .. } = self;
         let buf = w
             .into_inner()
-            .map_err(|e| Error::io(&tmp, std::io::Error::other(e.to_string())))?;
+            .map_err(|e| curb_fs::IoError::new(&tmp, std::io::Error::other(e.to_string())))?;
         let f = buf
             .into_inner()
-            .map_err(|e| Error::io(&tmp, std::io::Error::other(e.to_string())))?;
-        f.sync_all().map_err(|e| Error::io(&tmp, e))?;
+            .map_err(|e| curb_fs::IoError::new(&tmp, std::io::Error::other(e.to_string())))?;
+        f.sync_all().at(&tmp)?;
         drop(f);
-        std::fs::rename(&tmp, &path).map_err(|e| Error::io(&path, e))?;
+        std::fs::rename(&tmp, &path).at(&path)?;
         Ok(path)
     }
 }
 
 fn csv_err(path: &Path, line: usize, e: csv::Error) -> Error {
-    Error::io(path, std::io::Error::other(format!("line {line}: {e}")))
+    curb_fs::IoError::new(path, std::io::Error::other(format!("line {line}: {e}"))).into()
 }
 
 fn check_tag_columns(path: &Path, tag_columns: &[String]) -> Result<()> {

@@ -1,5 +1,5 @@
-//! File plumbing every curbfuse crate shares: the I/O error that names its file, and the one
-//! atomic write of a result file.
+//! File plumbing every curbfuse crate shares: the I/O error that names its file ([`AtPath::at`]
+//! makes one), and the one atomic write of a result file.
 use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -21,6 +21,19 @@ impl IoError {
             path: path.into(),
             source,
         }
+    }
+}
+
+/// `.at(path)` on an I/O result: its error becomes an [`IoError`] naming `path`, which `?` turns
+/// into the caller's own error type (every crate's error has `From<IoError>`).
+pub trait AtPath<T> {
+    /// The result, its error naming `path`.
+    fn at(self, path: impl Into<PathBuf>) -> Result<T, IoError>;
+}
+
+impl<T> AtPath<T> for std::io::Result<T> {
+    fn at(self, path: impl Into<PathBuf>) -> Result<T, IoError> {
+        self.map_err(|e| IoError::new(path, e))
     }
 }
 
@@ -66,6 +79,23 @@ pub fn tmp_path(path: &Path) -> PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn at_names_the_file_in_the_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("missing.csv");
+        let e = std::fs::read(&p).at(&p).unwrap_err();
+        assert_eq!(e.path, p);
+        assert_eq!(e.source.kind(), std::io::ErrorKind::NotFound);
+        assert!(
+            e.to_string().starts_with(&format!("{}: ", p.display())),
+            "{e}"
+        );
+        assert_eq!(
+            std::fs::read(dir.path()).at(dir.path()).unwrap_err().path,
+            dir.path()
+        );
+    }
 
     #[test]
     fn writes_replace_whole_files_and_leave_no_temp_file() {

@@ -4,6 +4,7 @@
 //! 16-range `sensor_msgs/msg/LaserScan`. Messages are CDR-encoded (decoded here, see [`Cdr`]);
 //! a frame's time is its header stamp. Errors name the topic and the message's 0-based index
 //! on it.
+use curb_fs::AtPath;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -41,7 +42,7 @@ pub struct BagOptions {
 
 /// The messages of the bag at `path` in file order, streamed (the file is never held whole).
 fn messages(path: &Path) -> Result<mcap::io::MessageReader<std::io::BufReader<std::fs::File>>> {
-    let f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let f = std::fs::File::open(path).at(path)?;
     Ok(mcap::io::MessageReader::new(std::io::BufReader::new(f)))
 }
 

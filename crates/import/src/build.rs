@@ -4,6 +4,7 @@
 //! has been read and checked; a new dataset is built in a temporary folder and renamed into
 //! place, and an import into an existing dataset adds its files and rewrites the CSVs
 //! atomically.
+use curb_fs::AtPath;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
@@ -370,7 +371,7 @@ pub fn import(
         for (k, (i, rec)) in cam.iter().enumerate() {
             let dst = work.join(&rec.path);
             if let Some(d) = dst.parent() {
-                std::fs::create_dir_all(d).map_err(|e| Error::io(d, e))?;
+                std::fs::create_dir_all(d).at(d)?;
             }
             write_image(&streams.camera[*i], &dst)?;
             progress(k as u64 + 1, total);
@@ -463,18 +464,18 @@ fn write_image(f: &CameraFrame, dst: &Path) -> Result<()> {
         ImageData::File(src) => {
             // Decode once: a corrupt image is refused with its own name, before anything lands.
             image::ImageReader::open(src)
-                .map_err(|e| Error::io(src, e))?
+                .at(src)?
                 .with_guessed_format()
-                .map_err(|e| Error::io(src, e))?
+                .at(src)?
                 .decode()
                 .map_err(|e| Error::Image {
                     path: src.clone(),
                     message: e.to_string(),
                 })?;
-            std::fs::copy(src, dst).map_err(|e| Error::io(dst, e))?;
+            std::fs::copy(src, dst).at(dst)?;
         }
         ImageData::Encoded { bytes, .. } => {
-            std::fs::write(dst, bytes).map_err(|e| Error::io(dst, e))?;
+            std::fs::write(dst, bytes).at(dst)?;
         }
     }
     Ok(())
@@ -498,10 +499,7 @@ fn existing_dataset(out: &Path, exist_ok: bool) -> Result<Option<Existing>> {
             message: "the output exists and is not a directory".into(),
         });
     }
-    let empty = std::fs::read_dir(out)
-        .map_err(|e| Error::io(out, e))?
-        .next()
-        .is_none();
+    let empty = std::fs::read_dir(out).at(out)?.next().is_none();
     if !exist_ok {
         return Err(Error::Dataset {
             path: out.to_path_buf(),
@@ -538,14 +536,14 @@ fn existing_dataset(out: &Path, exist_ok: bool) -> Result<Option<Existing>> {
         .map_or(f64::INFINITY, |g| g.max_range_m);
     let cam_path = out.join(CAMERA_CSV);
     let camera = if cam_path.is_file() {
-        let f = std::fs::File::open(&cam_path).map_err(|e| Error::io(&cam_path, e))?;
+        let f = std::fs::File::open(&cam_path).at(&cam_path)?;
         curb_data::read::parse_camera_csv(f, &cam_path, Some(out))?
     } else {
         Vec::new()
     };
     let led_path = out.join(LEDDAR_CSV);
     let leddar = if led_path.is_file() {
-        let f = std::fs::File::open(&led_path).map_err(|e| Error::io(&led_path, e))?;
+        let f = std::fs::File::open(&led_path).at(&led_path)?;
         curb_data::read::parse_leddar_csv(f, &led_path, max_range)?.0
     } else {
         Vec::new()
@@ -572,12 +570,12 @@ fn temp_sibling(out: &Path) -> Result<PathBuf> {
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
+    std::fs::create_dir_all(parent).at(parent)?;
     let work = parent.join(format!(".{name}.import-{}", std::process::id()));
     if work.exists() {
-        std::fs::remove_dir_all(&work).map_err(|e| Error::io(&work, e))?;
+        std::fs::remove_dir_all(&work).at(&work)?;
     }
-    std::fs::create_dir_all(&work).map_err(|e| Error::io(&work, e))?;
+    std::fs::create_dir_all(&work).at(&work)?;
     Ok(work)
 }
 
@@ -588,9 +586,9 @@ fn commit(work: &Path, out: &Path, merge: bool, sessions: &BTreeSet<String>) -> 
         if !merge {
             if out.is_dir() {
                 // An empty folder (checked before): replace it.
-                std::fs::remove_dir(out).map_err(|e| Error::io(out, e))?;
+                std::fs::remove_dir(out).at(out)?;
             }
-            return std::fs::rename(work, out).map_err(|e| Error::io(out, e));
+            return Ok(std::fs::rename(work, out).at(out)?);
         }
         for s in sessions {
             let src = work.join("images").join(s);
@@ -602,15 +600,14 @@ fn commit(work: &Path, out: &Path, merge: bool, sessions: &BTreeSet<String>) -> 
                         message: "an image folder of this session exists already".into(),
                     });
                 }
-                std::fs::create_dir_all(out.join("images"))
-                    .map_err(|e| Error::io(out.join("images"), e))?;
-                std::fs::rename(&src, &dst).map_err(|e| Error::io(&dst, e))?;
+                std::fs::create_dir_all(out.join("images")).at(out.join("images"))?;
+                std::fs::rename(&src, &dst).at(&dst)?;
             }
         }
         for f in [CAMERA_CSV, LEDDAR_CSV, DATASET_TOML] {
             let p = work.join(f);
             if p.is_file() {
-                let bytes = std::fs::read(&p).map_err(|e| Error::io(&p, e))?;
+                let bytes = std::fs::read(&p).at(&p)?;
                 write_atomic(&out.join(f), &bytes)?;
             }
         }

@@ -1,5 +1,6 @@
 //! Camera frames of a recording: a folder of images whose file names are their timestamps
 //! (`<ms>.png`, `<ms>.jpg`), or a `frames.csv` (`path,timestamp_ms`) beside them.
+use curb_fs::AtPath;
 use std::path::{Path, PathBuf};
 
 use curb_data::{Error, Result};
@@ -66,10 +67,10 @@ pub fn read_image_dir(dir: &Path) -> Result<Vec<CameraFrame>> {
     let mut frames = if index.is_file() {
         read_frames_csv(&index, dir)?
     } else {
-        let rd = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+        let rd = std::fs::read_dir(dir).at(dir)?;
         let mut out = Vec::new();
         for ent in rd {
-            let ent = ent.map_err(|e| Error::io(dir, e))?;
+            let ent = ent.at(dir)?;
             let p = ent.path();
             if !p.is_file() || !is_image(&p) {
                 continue;
@@ -121,7 +122,7 @@ pub fn read_image_dir(dir: &Path) -> Result<Vec<CameraFrame>> {
 }
 
 fn read_frames_csv(index: &Path, dir: &Path) -> Result<Vec<CameraFrame>> {
-    let bytes = std::fs::read(index).map_err(|e| Error::io(index, e))?;
+    let bytes = std::fs::read(index).at(index)?;
     let mut rdr = csv::ReaderBuilder::new()
         .has_headers(false)
         .trim(csv::Trim::All)

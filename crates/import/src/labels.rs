@@ -2,6 +2,7 @@
 //! walk by time (camera clock, milliseconds). A range covers `start_ms <= t < end_ms`; the
 //! ranges of one session must come in time order and must not overlap. `tags` holds
 //! `key=value` pairs separated by `;` (condition tags of the frames in the range).
+use curb_fs::AtPath;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -34,7 +35,7 @@ pub struct TimeLabels {
 impl TimeLabels {
     /// Read and check a labels file.
     pub fn read(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let bytes = std::fs::read(path).at(path)?;
         Self::parse(&bytes, path)
     }
 

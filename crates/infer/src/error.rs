@@ -43,9 +43,4 @@ pub enum Error {
     Data(#[from] curb_data::Error),
 }
 
-impl Error {
-    /// An I/O failure on `path`.
-    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io(curb_fs::IoError::new(path, source))
-    }
-}
+impl Error {}

@@ -1,5 +1,6 @@
 //! Loading an exported model (load → check the contract → optimize once → runnable) and running
 //! it on single frames or batches with tract.
+use curb_fs::AtPath;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -166,7 +167,7 @@ impl OnnxModel {
     /// Load `path`, read and check its contract metadata, check its inputs and output against
     /// the contract, and optimize it once for `opts`.
     pub fn load(path: &Path, opts: InferOptions) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let bytes = std::fs::read(path).at(path)?;
         let onnx = tract_onnx::onnx();
         let proto = onnx
             .proto_model_for_read(&mut bytes.as_slice())

@@ -3,12 +3,13 @@
 //! `[batch,2]`. The graphs are small enough that the expected logits are computed here by hand:
 //! `logits = concat(mean(image), leddar) · W + b`.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
+use curb_fs::AtPath;
 use std::path::Path;
 
 use curb_data::preprocess::IMAGE_PIXELS;
 use curb_data::{GrayFrame, LeddarGeometry, Preprocess};
 use curb_infer::meta::{Branches, ModelMeta};
-use curb_infer::{Batch, Error, InferOptions, OnnxModel, Result};
+use curb_infer::{Batch, InferOptions, OnnxModel, Result};
 use prost::Message;
 use tract_onnx::pb;
 
@@ -190,7 +191,7 @@ fn write_model(dir: &Path, s: &Spec) -> Result<std::path::PathBuf> {
         ..Default::default()
     };
     let path = dir.join("m.onnx");
-    std::fs::write(&path, m.encode_to_vec()).map_err(|e| Error::io(&path, e))?;
+    std::fs::write(&path, m.encode_to_vec()).at(&path)?;
     Ok(path)
 }
 

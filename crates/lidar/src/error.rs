@@ -83,11 +83,6 @@ pub enum Error {
 }
 
 impl Error {
-    /// An I/O error on `path`.
-    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io(curb_fs::IoError::new(path, source))
-    }
-
     /// A format error at `line` of `path`.
     pub fn format(path: impl Into<PathBuf>, line: usize, reason: impl Into<String>) -> Self {
         Error::Format {

@@ -5,6 +5,7 @@
 //! it. Both are limited to `max_range_m` from the sensor.
 use crate::candidates::CurbPoint;
 use crate::sim::{Polyline, Truth};
+use curb_fs::AtPath;
 
 /// Evaluation parameters.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -217,7 +218,7 @@ pub fn score_reference(
 /// Read reference point indices from a CSV whose header has an `index` column (other columns
 /// ignored), such as a labelled frame's curb proxy.
 pub fn read_reference(path: &std::path::Path) -> crate::Result<Vec<usize>> {
-    let text = std::fs::read_to_string(path).map_err(|e| crate::Error::io(path, e))?;
+    let text = std::fs::read_to_string(path).at(path)?;
     let mut lines = text
         .lines()
         .enumerate()

@@ -1,5 +1,6 @@
 //! The detection parameter file (`--params FILE.toml`): [`DetectParams`] as TOML, unknown keys
 //! refused, ranges checked, errors naming the file; [`defaults_toml`] prints the defaults.
+use curb_fs::AtPath;
 use std::path::Path;
 
 use curb_config::{ConfigError, Source};
@@ -76,7 +77,7 @@ pub fn parse_params(path: &Path, text: &str) -> Result<DetectParams> {
 
 /// Read a parameter file (see [`parse_params`]).
 pub fn read_params(path: &Path) -> Result<DetectParams> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = std::fs::read_to_string(path).at(path)?;
     parse_params(path, &text)
 }
 

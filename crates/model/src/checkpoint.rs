@@ -7,6 +7,7 @@
 //!
 //! Layout: `CURBCKPT` (8 bytes) · format version u32 LE · header length u64 LE · header JSON ·
 //! then each section's bytes in header order (lengths in the header).
+use curb_fs::AtPath;
 use std::path::{Path, PathBuf};
 
 use burn::module::Module;
@@ -161,7 +162,7 @@ impl Checkpoint {
 
     /// Read and parse a checkpoint file.
     pub fn read(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let bytes = std::fs::read(path).at(path)?;
         Self::from_bytes(&bytes, path)
     }
 

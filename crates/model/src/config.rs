@@ -41,6 +41,7 @@
 //! | `preprocess.*` | see `curb_data::Preprocess` | image/Leddar normalization | |
 //! | `augment.*` | see `curb_data::AugmentConfig` (on: ±2° rotation, ±2 % shift, ±3 % zoom, no shear, ±20 % brightness/contrast, blur p 0.2) | camera augmentation of training batches | |
 //! | `[[curriculum]]` | none | stages: `name`, `epochs`, `include`/`exclude` tag filters | |
+use curb_fs::AtPath;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -311,7 +312,7 @@ impl TrainConfig {
 
     /// Read and parse a TOML file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = std::fs::read_to_string(path).at(path)?;
         Self::from_toml_str(&text, &path.display().to_string())
     }
 

@@ -59,11 +59,6 @@ pub enum Error {
 }
 
 impl Error {
-    /// An I/O error on `path`.
-    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io(curb_fs::IoError::new(path, source))
-    }
-
     /// Whether the error is caused by the user's input (config, data, checkpoint, resume) — the
     /// CLI maps these to exit code 2.
     pub fn is_bad_input(&self) -> bool {

@@ -10,6 +10,7 @@
 //! then edit the protobuf — input/output dim 0 → `dim_param "batch"`, Reshape shape constants
 //! `[1, …]` → `[-1, …]`, `value_info` cleared (it holds batch-1 shapes) — and rename the
 //! `tensor_<id>` boundary names to the contract's names in the same pass.
+use curb_fs::AtPath;
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
@@ -134,7 +135,7 @@ pub fn export_trained(trained: &Trained, out: &Path, curbfuse_version: &str) -> 
     .with_threshold(trained.header.decision_threshold);
     let exported = export_onnx(&trained.model, &meta, &trained.device)?;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        std::fs::create_dir_all(dir).at(dir)?;
     }
     curb_data::write::write_atomic(out, &exported.bytes)?;
     let side = sidecar_path(out);

@@ -8,6 +8,7 @@
 //! draw and stage filter are pure functions of (seed, epoch), so a run resumed from
 //! `weights/last.ckpt` (model, average, optimizer, progress) follows the uninterrupted run
 //! exactly.
+use curb_fs::AtPath;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -483,8 +484,7 @@ fn start_fresh(
     device: &Device,
 ) -> Result<Start> {
     let run_dir = paths.dir.as_path();
-    std::fs::create_dir_all(run_dir.join("weights"))
-        .map_err(|e| Error::io(run_dir.join("weights"), e))?;
+    std::fs::create_dir_all(run_dir.join("weights")).at(run_dir.join("weights"))?;
     curb_data::write::write_atomic(&paths.config(), cfg_text.as_bytes())?;
     let model = match cfg.train.weights.as_str() {
         "" => fresh_weights(net_cfg, cfg.train.seed, device)?,

@@ -1,10 +1,11 @@
 //! The ablation table: one row per model (camera-only, Leddar-only, fusion, iGPR baseline) with
 //! its validation metrics, written as Markdown and CSV.
+use curb_fs::AtPath;
 use std::path::Path;
 
 use curb_data::Label;
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::metrics::Report;
 
 /// Rows of (model name, its report) on one split.
@@ -81,7 +82,7 @@ impl ComparisonTable {
     pub fn write(&self, dir: &Path, stem: &str) -> Result<()> {
         for (ext, text) in [("md", self.to_markdown()), ("csv", self.to_csv())] {
             let path = dir.join(format!("{stem}.{ext}"));
-            std::fs::write(&path, text).map_err(|source| Error::io(path, source))?;
+            std::fs::write(&path, text).at(path)?;
         }
         Ok(())
     }

@@ -39,11 +39,6 @@ pub enum Error {
 }
 
 impl Error {
-    /// An I/O failure on `path`.
-    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io(curb_fs::IoError::new(path, source))
-    }
-
     /// Whether the user's input caused the error (a bad argument or bad data), as opposed to a
     /// failure of the machine or the runtime.
     pub fn is_bad_input(&self) -> bool {

@@ -14,6 +14,7 @@
 //! | `[leddar]` | see [`LeddarConfig`] | | |
 //! | `[scene]` | see [`SceneConfig`] | | |
 //! | `[variety]` | off, see [`VarietyConfig`] | per-session camera and Leddar randomisation (CLI `--variety`) | |
+use curb_fs::AtPath;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -438,7 +439,7 @@ impl SimConfig {
     /// Read a TOML file: unknown keys, wrong types and values out of range are errors naming the
     /// file, the line and the dotted key.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = std::fs::read_to_string(path).at(path)?;
         let origin = path.display().to_string();
         let src = Source::new(&origin, &text);
         let cfg: SimConfig = src.parse()?;

@@ -6,6 +6,7 @@
 //! Frames are made in chunks of `chunk_frames`, in parallel with rayon (each worker renders and
 //! writes its PNGs), then the chunk's CSV rows are written in frame order, so memory stays bounded
 //! and the output is identical whatever the thread count.
+use curb_fs::AtPath;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -75,7 +76,7 @@ pub fn check_out_dir(out: &Path, exist_ok: bool) -> Result<()> {
             Ok(())
         }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
-        Err(e) => Err(Error::io(out, e)),
+        Err(e) => Err(curb_fs::IoError::new(out, e).into()),
     }
 }
 
@@ -153,7 +154,7 @@ pub fn simulate(
     let start = Instant::now();
     let sim = Simulator::new(cfg.clone())?;
     let images = out.join("images");
-    std::fs::create_dir_all(&images).map_err(|e| Error::io(&images, e))?;
+    std::fs::create_dir_all(&images).at(&images)?;
     let mode = if cfg.unpaired { "unpaired" } else { "paired" };
     let (led_prefix, led_seed) = if cfg.unpaired {
         ("led", seed ^ UNPAIRED_LEDDAR_SEED)
@@ -195,7 +196,7 @@ pub fn simulate(
         curb_config::ConfigError::new("", format!("cannot write simulate.toml: {e}"))
     })?;
     let prov_path = out.join("simulate.toml");
-    std::fs::write(&prov_path, prov_text).map_err(|e| Error::io(&prov_path, e))?;
+    std::fs::write(&prov_path, prov_text).at(&prov_path)?;
 
     let tags: Vec<String> = TAG_COLUMNS.iter().map(|s| s.to_string()).collect();
     let mut cam_w = CameraCsvWriter::create(out, &tags)?;
@@ -231,7 +232,7 @@ pub fn simulate(
                             message,
                         }
                     })?;
-                    std::fs::write(&path, &wk.png).map_err(|e| Error::io(&path, e))?;
+                    std::fs::write(&path, &wk.png).at(&path)?;
                     let cam_ts = timestamp(cfg, &cf);
                     let camera = CameraRecord {
                         line: 0,

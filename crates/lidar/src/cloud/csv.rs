@@ -1,4 +1,5 @@
 //! CSV point clouds: `x,y,z[,intensity][,ring]`, with or without a header.
+use curb_fs::AtPath;
 use std::path::Path;
 
 use super::fields::{Col, check_xyz, col_of, empty_point, finish, parse_num, set_field};
@@ -9,7 +10,7 @@ use crate::error::{Error, Result};
 /// order, extra columns ignored) or without one (that positional order). An empty cell or `nan`
 /// in x, y or z skips the record and counts it.
 pub fn read_csv(path: &Path, table: &LaserTable) -> Result<Cloud> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = std::fs::read_to_string(path).at(path)?;
     parse_csv(path, &text, table)
 }
 

@@ -2,6 +2,7 @@
 //! ASCII, binary and binary_compressed ([`pcd`]) and CSV ([`csv`]) readers and writers, one
 //! module per format; ring recovery from the file order or the elevation angle ([`rings`]);
 //! intensities normalized to 0–1 whatever scale the file uses.
+use curb_fs::AtPath;
 use std::path::Path;
 
 use crate::error::{Error, Result};
@@ -218,7 +219,7 @@ fn finite(p: &Point) -> bool {
 }
 
 fn read_bytes(path: &Path) -> Result<Vec<u8>> {
-    std::fs::read(path).map_err(|e| Error::io(path, e))
+    Ok(std::fs::read(path).at(path)?)
 }
 
 /// Write `bytes` to `path` atomically ([`curb_fs::write_atomic`]: temp file, fsync, rename).

@@ -1,5 +1,6 @@
 //! Frames and datasets: the per-frame seed, one simulated frame of a scene mix, and a directory
 //! of KITTI `.bin` scans with JSON ground truth and a manifest.
+use curb_fs::AtPath;
 use std::path::Path;
 
 use rand::SeedableRng;
@@ -99,7 +100,7 @@ pub fn write_dataset(
     let vel = dir.join("velodyne");
     let tru = dir.join("truth");
     for d in [&vel, &tru] {
-        std::fs::create_dir_all(d).map_err(|e| Error::io(d, e))?;
+        std::fs::create_dir_all(d).at(d)?;
     }
     let mut m = Manifest {
         synthetic: true,
@@ -146,7 +147,7 @@ pub fn write_json(path: &Path, v: &impl serde::Serialize) -> Result<()> {
 
 /// Read a JSON file.
 pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
-    let b = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let b = std::fs::read(path).at(path)?;
     serde_json::from_slice(&b).map_err(|e| Error::Json {
         path: path.to_path_buf(),
         source: e,
