@@ -78,6 +78,14 @@ file "$arm" 2>/dev/null || true
 (cd "$work" && qemu-aarch64 -L /usr/aarch64-linux-gnu "$arm" val --model model.onnx --data check --split all --json arm_val.json >/dev/null)
 cmp "$work/burn.json" "$work/arm_val.json"
 echo "aarch64 device binary (no burn): val report identical to burn's"
+# Commands of the training machine are absent from the device binary, not stubs.
+for cmd in train export compare import; do
+  if qemu-aarch64 -L /usr/aarch64-linux-gnu "$arm" "$cmd" --help >/dev/null 2>&1; then
+    echo "the device binary has \`$cmd\`"
+    exit 1
+  fi
+done
+echo "aarch64 device binary: no train, export, compare or import"
 "$work/venv/bin/python" - "$work/dump.json" "$work/arm.json" <<'PY'
 import json, sys
 a, b = (json.load(open(p))["logits"] for p in sys.argv[1:3])

@@ -57,6 +57,7 @@ enum Command {
     /// Validate a dataset and print its counts.
     Check(commands::check::Args),
     /// Build a dataset from a real recording (LeddarSDK .ljr + camera frames, or a ROS 2 bag).
+    #[cfg(feature = "import")]
     Import(commands::import::Args),
     /// Train a model (FusionNet or a single branch).
     #[cfg(feature = "train")]
@@ -86,6 +87,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Simulate(a) => commands::simulate::run(a),
         Command::Check(a) => commands::check::run(a),
+        #[cfg(feature = "import")]
         Command::Import(a) => commands::import::run(a),
         #[cfg(feature = "train")]
         Command::Train(a) => commands::train::run(a),

@@ -6,6 +6,7 @@ pub(crate) mod compare;
 #[cfg(feature = "train")]
 pub(crate) mod export;
 pub(crate) mod features;
+#[cfg(feature = "import")]
 pub(crate) mod import;
 pub(crate) mod lidar;
 pub(crate) mod predict;
