@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Time exact GP fit + predict at N points with scikit-learn and with plain numpy/scipy, on the
-same deterministic problem as `curbfuse bench igpr` (crates/cli/commands/bench_igpr.rs,
+same deterministic problem as `curbfuse bench igpr` (crates/cli/commands/bench/igpr.rs,
 `gp_problem`): x = 10 i / N, y = sin x + 0.1 noise(i), theta = (sigma_f 1, l 1, sigma_n 0.1),
 N test points offset by half a step; mean and std are predicted.
 
