@@ -82,15 +82,6 @@ impl ConfigError {
         }
         self
     }
-
-    /// The same error, said to come from `origin` (no line: a value given on the command line
-    /// or a built-in default). An origin already set is kept.
-    pub fn from_origin(mut self, origin: &str) -> Self {
-        if self.origin.is_none() {
-            self.origin = Some(origin.to_string());
-        }
-        self
-    }
 }
 
 impl fmt::Display for ConfigError {
@@ -515,10 +506,6 @@ mount_height_m = 0.9
         assert_eq!(again, e);
         let e = check::int("n", 0u32, 1, 9).unwrap_err();
         assert_eq!(e.to_string(), "configuration key `n`: 0 is outside [1, 9]");
-        assert_eq!(
-            e.clone().from_origin("command line").to_string(),
-            "command line: key `n`: 0 is outside [1, 9]"
-        );
         assert_eq!(e.within("leddar").key(), "leddar.n");
         assert!(check::real("x", f64::NAN, 0.0, 1.0).is_err());
         assert!(check::real_interval("x", [0.5, 0.2], 0.0, 1.0).is_err());

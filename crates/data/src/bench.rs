@@ -1,7 +1,8 @@
 //! Loader benchmark: frames/s of cache read + augmentation + normalization over the whole cache,
 //! and the peak resident memory (VmHWM) while iterating. Used by `curbfuse bench data`.
-use curb_fs::AtPath;
 use std::time::Instant;
+
+use curb_fs::AtPath;
 
 use crate::augment::AugmentConfig;
 use crate::cache::FrameCache;

@@ -7,12 +7,12 @@
 //! The key (FNV-1a 64) covers the dataset root, the camera.csv bytes, the preprocessing version
 //! and each image's size and modification time; any change builds a new file. The file is
 //! written to a temp name, fsynced and renamed, so a crash never leaves a bad cache.
-use curb_fs::AtPath;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
 
+use curb_fs::AtPath;
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};

@@ -15,10 +15,10 @@
 //! bit 0 set, distance ≥ 0 and within the configured range) wins; a channel without one is no
 //! echo. Distances are metres, except for recordings made over CAN (protocol 5), which carry
 //! the sensor's CAN distance unit given by property 0xAA1017.
-use curb_fs::AtPath;
 use std::collections::HashMap;
 use std::path::Path;
 
+use curb_fs::AtPath;
 use serde_json::{Map, Value};
 
 use crate::error::{Error, Result};

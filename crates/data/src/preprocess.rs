@@ -15,9 +15,9 @@
 //! inputs are the heights at fixed forward distances `x0_m + k·dx_m` (k = 0..15), interpolated
 //! linearly between echoes and held beyond the first and last, clipped to ±`clip_m` and divided
 //! by `scale_m`. The inputs then mean the same whatever the mounting height and channel fan.
-use curb_fs::AtPath;
 use std::path::Path;
 
+use curb_fs::AtPath;
 use image::{DynamicImage, GrayImage, imageops::FilterType};
 use serde::{Deserialize, Serialize};
 

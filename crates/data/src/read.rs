@@ -1,10 +1,10 @@
 //! Reading and validating a walker-dataset v1 directory (`dataset.toml`, `camera.csv`,
 //! `leddar.csv`, LJR records). Every rejection names file, line and field.
-use curb_fs::AtPath;
 use std::collections::{BTreeMap, HashMap};
 use std::io::Read;
 use std::path::{Component, Path, PathBuf};
 
+use curb_fs::AtPath;
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
@@ -448,11 +448,12 @@ pub fn parse_dataset_toml(text: &str, path: &Path) -> Result<DatasetToml> {
     Ok(meta)
 }
 
-/// A Leddar mounting from a TOML file: a `[leddar]` table (as in dataset.toml) or its keys at the
-/// top level; checked as dataset.toml's is. Errors name the file, the line and the field.
+/// A Leddar mounting from a TOML file: the `[leddar]` table of a file such as dataset.toml (its
+/// other keys ignored), or the mounting's keys at the top level; checked as dataset.toml's is.
+/// Errors name the file, the line and the field.
 pub fn read_geometry_toml(path: &Path) -> Result<LeddarGeometry> {
+    // A dataset.toml's other keys are not the mounting's business.
     #[derive(serde::Deserialize)]
-    #[serde(deny_unknown_fields)]
     struct Wrapped {
         leddar: LeddarGeometry,
     }
@@ -1119,6 +1120,41 @@ mod tests {
         assert!(
             e.starts_with(&format!("dataset.toml:{line}:")),
             "line {line} named: {e}"
+        );
+        Ok(())
+    }
+
+    #[test]
+    fn a_mounting_file_is_a_leddar_table_or_its_keys() -> Result<()> {
+        let dir = tempfile::tempdir().unwrap();
+        let fan: Vec<String> = (0..16).map(|i| format!("{}.0", 14 + 2 * i)).collect();
+        let keys = format!(
+            "mount_height_m = 0.8\nchannel_depression_deg = [{}]\n",
+            fan.join(", ")
+        );
+        // A whole dataset.toml: the [leddar] table is read, the rest ignored.
+        let ds = dir.path().join("dataset.toml");
+        std::fs::write(
+            &ds,
+            format!("spec_version = 1\nname = \"w\"\n[leddar]\n{keys}"),
+        )
+        .unwrap();
+        assert_eq!(read_geometry_toml(&ds)?.mount_height_m, 0.8);
+        let top = dir.path().join("m.toml");
+        std::fs::write(&top, format!("# unit 2\n{keys}")).unwrap();
+        assert_eq!(read_geometry_toml(&top)?.channel_depression_deg[1], 16.0);
+        // A bad value or a typo: the file, its line and the field.
+        std::fs::write(&top, format!("# unit 2\n{}", keys.replace("0.8", "-0.8"))).unwrap();
+        let e = read_geometry_toml(&top).unwrap_err().to_string();
+        assert!(
+            e.starts_with(&format!("{}:2: field `mount_height_m`", top.display())),
+            "{e}"
+        );
+        std::fs::write(&top, keys.replace("mount_height_m", "mount_hieght_m")).unwrap();
+        let e = read_geometry_toml(&top).unwrap_err().to_string();
+        assert!(
+            e.starts_with(&format!("{}:1: field `mount_hieght_m`", top.display())),
+            "{e}"
         );
         Ok(())
     }

@@ -6,10 +6,11 @@
 //! Rust's shortest round-trip form (`f32` → text → the same `f32`), a no-echo channel as an empty
 //! cell. Files are written to a temporary name and renamed into place by `finish()`, so a crash
 //! never leaves a half-written CSV under the real name.
-use curb_fs::AtPath;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+
+use curb_fs::AtPath;
 
 use crate::error::{Error, Result};
 use crate::preprocess::N_CHANNELS;

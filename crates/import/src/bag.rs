@@ -4,11 +4,11 @@
 //! 16-range `sensor_msgs/msg/LaserScan`. Messages are CDR-encoded (decoded here, see [`Cdr`]);
 //! a frame's time is its header stamp. Errors name the topic and the message's 0-based index
 //! on it.
-use curb_fs::AtPath;
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use curb_data::{Error, N_CHANNELS, Result};
+use curb_fs::AtPath;
 
 use crate::build::{LeddarFrame, Streams};
 use crate::camera::{CameraFrame, ImageData};

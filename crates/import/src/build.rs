@@ -4,7 +4,6 @@
 //! has been read and checked; a new dataset is built in a temporary folder and renamed into
 //! place, and an import into an existing dataset adds its files and rewrites the CSVs
 //! atomically.
-use curb_fs::AtPath;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
@@ -15,6 +14,7 @@ use curb_data::{
     LeddarDistances, LeddarGeometry, LeddarRecord, PairOptions, PairingMode, PairingStats, Result,
     SPEC_VERSION, Tags, pair_with,
 };
+use curb_fs::AtPath;
 
 use crate::camera::{CameraFrame, ImageData};
 use crate::labels::Labelling;

@@ -1,9 +1,9 @@
 //! Camera frames of a recording: a folder of images whose file names are their timestamps
 //! (`<ms>.png`, `<ms>.jpg`), or a `frames.csv` (`path,timestamp_ms`) beside them.
-use curb_fs::AtPath;
 use std::path::{Path, PathBuf};
 
 use curb_data::{Error, Result};
+use curb_fs::AtPath;
 
 /// Name of the optional index of an image folder.
 pub const FRAMES_CSV: &str = "frames.csv";

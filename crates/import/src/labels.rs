@@ -2,11 +2,11 @@
 //! walk by time (camera clock, milliseconds). A range covers `start_ms <= t < end_ms`; the
 //! ranges of one session must come in time order and must not overlap. `tags` holds
 //! `key=value` pairs separated by `;` (condition tags of the frames in the range).
-use curb_fs::AtPath;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use curb_data::{Error, Label, Result, Tags};
+use curb_fs::AtPath;
 
 /// One labelled time range.
 #[derive(Debug, Clone, PartialEq)]

@@ -1,12 +1,12 @@
 //! Loading an exported model (load → check the contract → optimize once → runnable) and running
 //! it on single frames or batches with tract.
-use curb_fs::AtPath;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use curb_data::preprocess::IMAGE_PIXELS;
 use curb_data::{GrayFrame, LeddarDistances, N_CHANNELS, Preprocess};
+use curb_fs::AtPath;
 use tract_onnx::prelude::multithread::Executor;
 use tract_onnx::prelude::{
     DatumType, Framework, InferenceModelExt, RunOptions, TDim, TValue, Tensor as TractTensor,

@@ -3,11 +3,11 @@
 //! `[batch,2]`. The graphs are small enough that the expected logits are computed here by hand:
 //! `logits = concat(mean(image), leddar) · W + b`.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
-use curb_fs::AtPath;
 use std::path::Path;
 
 use curb_data::preprocess::IMAGE_PIXELS;
 use curb_data::{GrayFrame, LeddarGeometry, Preprocess};
+use curb_fs::AtPath;
 use curb_infer::meta::{Branches, ModelMeta};
 use curb_infer::{Batch, InferOptions, OnnxModel, Result};
 use prost::Message;

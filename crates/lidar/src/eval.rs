@@ -3,9 +3,10 @@
 //! (where a ring passes from road onto the curb or barrier: one per ring crossing), a sample
 //! counting as found when a correct detection of the same ring lies within `recall_radius_m` of
 //! it. Both are limited to `max_range_m` from the sensor.
+use curb_fs::AtPath;
+
 use crate::candidates::CurbPoint;
 use crate::sim::{Polyline, Truth};
-use curb_fs::AtPath;
 
 /// Evaluation parameters.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]

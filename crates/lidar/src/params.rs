@@ -1,9 +1,9 @@
 //! The detection parameter file (`--params FILE.toml`): [`DetectParams`] as TOML, unknown keys
 //! refused, ranges checked, errors naming the file; [`defaults_toml`] prints the defaults.
-use curb_fs::AtPath;
 use std::path::Path;
 
 use curb_config::{ConfigError, Source};
+use curb_fs::AtPath;
 
 use crate::error::{Error, Result};
 use crate::pipeline::DetectParams;

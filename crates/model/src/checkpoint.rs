@@ -7,12 +7,12 @@
 //!
 //! Layout: `CURBCKPT` (8 bytes) · format version u32 LE · header length u64 LE · header JSON ·
 //! then each section's bytes in header order (lengths in the header).
-use curb_fs::AtPath;
 use std::path::{Path, PathBuf};
 
 use burn::module::Module;
 use burn::store::ModuleRecord;
 use burn::tensor::Bytes;
+use curb_fs::AtPath;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};

@@ -41,10 +41,10 @@
 //! | `preprocess.*` | see `curb_data::Preprocess` | image/Leddar normalization | |
 //! | `augment.*` | see `curb_data::AugmentConfig` (on: ±2° rotation, ±2 % shift, ±3 % zoom, no shear, ±20 % brightness/contrast, blur p 0.2) | camera augmentation of training batches | |
 //! | `[[curriculum]]` | none | stages: `name`, `epochs`, `include`/`exclude` tag filters | |
-use curb_fs::AtPath;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use curb_fs::AtPath;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};

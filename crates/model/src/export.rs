@@ -10,13 +10,13 @@
 //! then edit the protobuf — input/output dim 0 → `dim_param "batch"`, Reshape shape constants
 //! `[1, …]` → `[-1, …]`, `value_info` cleared (it holds batch-1 shapes) — and rename the
 //! `tensor_<id>` boundary names to the contract's names in the same pass.
-use curb_fs::AtPath;
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
 use burn::prelude::*;
 use burn_onnx::export::{AxisSpec, InputSpec, OnnxExporter};
 use curb_data::contract::{BATCH_DIM, LOGITS_OUTPUT, ModelMeta};
+use curb_fs::AtPath;
 use onnx_ir::{Message, ModelProto};
 
 use crate::error::{Error, Result};

@@ -8,7 +8,6 @@
 //! draw and stage filter are pure functions of (seed, epoch), so a run resumed from
 //! `weights/last.ckpt` (model, average, optimizer, progress) follows the uninterrupted run
 //! exactly.
-use curb_fs::AtPath;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -18,6 +17,7 @@ use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use burn::tensor::Bytes;
 use curb_data::{Branches, Label, Preprocess};
+use curb_fs::AtPath;
 use curb_report::Report;
 use curb_report::eval::{self, EvalOptions, Evaluation, LogitsSource, SourceError};
 use rand::SeedableRng;

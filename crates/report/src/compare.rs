@@ -1,9 +1,9 @@
 //! The ablation table: one row per model (camera-only, Leddar-only, fusion, iGPR baseline) with
 //! its validation metrics, written as Markdown and CSV.
-use curb_fs::AtPath;
 use std::path::Path;
 
 use curb_data::Label;
+use curb_fs::AtPath;
 
 use crate::error::Result;
 use crate::metrics::Report;

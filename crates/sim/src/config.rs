@@ -14,13 +14,12 @@
 //! | `[leddar]` | see [`LeddarConfig`] | | |
 //! | `[scene]` | see [`SceneConfig`] | | |
 //! | `[variety]` | off, see [`VarietyConfig`] | per-session camera and Leddar randomisation (CLI `--variety`) | |
-use curb_fs::AtPath;
 use std::path::Path;
-
-use serde::{Deserialize, Serialize};
 
 use curb_config::check::{int, int_interval, real, real_interval};
 use curb_config::{ConfigError, Source};
+use curb_fs::AtPath;
+use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 

@@ -6,7 +6,6 @@
 //! Frames are made in chunks of `chunk_frames`, in parallel with rayon (each worker renders and
 //! writes its PNGs), then the chunk's CSV rows are written in frame order, so memory stays bounded
 //! and the output is identical whatever the thread count.
-use curb_fs::AtPath;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -14,6 +13,7 @@ use curb_data::{
     CameraCsvWriter, CameraRecord, DatasetToml, Label, LeddarCsvWriter, LeddarRecord, SPEC_VERSION,
     SessionLeddar, write_dataset_toml,
 };
+use curb_fs::AtPath;
 use image::ImageEncoder;
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use rayon::prelude::*;

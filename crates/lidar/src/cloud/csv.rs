@@ -1,6 +1,7 @@
 //! CSV point clouds: `x,y,z[,intensity][,ring]`, with or without a header.
-use curb_fs::AtPath;
 use std::path::Path;
+
+use curb_fs::AtPath;
 
 use super::fields::{Col, check_xyz, col_of, empty_point, finish, parse_num, set_field};
 use super::{Cloud, Format, LaserTable, Point, finite, write_atomic};

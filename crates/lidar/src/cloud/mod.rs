@@ -2,8 +2,9 @@
 //! ASCII, binary and binary_compressed ([`pcd`]) and CSV ([`csv`]) readers and writers, one
 //! module per format; ring recovery from the file order or the elevation angle ([`rings`]);
 //! intensities normalized to 0–1 whatever scale the file uses.
-use curb_fs::AtPath;
 use std::path::Path;
+
+use curb_fs::AtPath;
 
 use crate::error::{Error, Result};
 

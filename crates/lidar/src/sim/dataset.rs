@@ -1,8 +1,8 @@
 //! Frames and datasets: the per-frame seed, one simulated frame of a scene mix, and a directory
 //! of KITTI `.bin` scans with JSON ground truth and a manifest.
-use curb_fs::AtPath;
 use std::path::Path;
 
+use curb_fs::AtPath;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
