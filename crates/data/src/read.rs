@@ -373,18 +373,18 @@ pub fn read_dataset_toml(path: &Path) -> Result<DatasetToml> {
     parse_dataset_toml(&text, path)
 }
 
+/// A TOML error of `path` as curb-data's error: its line and dotted key, or `whole` when the
+/// error is about no key.
+fn toml_invalid(path: &Path, e: curb_config::ConfigError, whole: &str) -> Error {
+    let field = if e.key().is_empty() { whole } else { e.key() };
+    Error::invalid(path, e.line(), field, e.message())
+}
+
 /// [`read_dataset_toml`] on text already in memory; `path` names the file in errors.
 pub fn parse_dataset_toml(text: &str, path: &Path) -> Result<DatasetToml> {
     let origin = path.display().to_string();
     let src = curb_config::Source::new(&origin, text);
-    let toml_err = |e: curb_config::ConfigError| {
-        let field = if e.key().is_empty() {
-            "dataset.toml"
-        } else {
-            e.key()
-        };
-        Error::invalid(path, e.line(), field, e.message())
-    };
+    let toml_err = |e| toml_invalid(path, e, "dataset.toml");
     // Check the version first so a future spec's new keys are reported as a version problem.
     let value: toml::Table = src.parse().map_err(toml_err)?;
     match value.get("spec_version") {
@@ -460,14 +460,7 @@ pub fn read_geometry_toml(path: &Path) -> Result<LeddarGeometry> {
     let text = std::fs::read_to_string(path).at(path)?;
     let origin = path.display().to_string();
     let src = curb_config::Source::new(&origin, &text);
-    let invalid = |e: curb_config::ConfigError| {
-        let field = if e.key().is_empty() {
-            "leddar"
-        } else {
-            e.key()
-        };
-        Error::invalid(path, e.line(), field, e.message())
-    };
+    let invalid = |e| toml_invalid(path, e, "leddar");
     let table: toml::Table = src.parse().map_err(invalid)?;
     let (g, prefix) = if table.contains_key("leddar") {
         (src.parse::<Wrapped>().map_err(invalid)?.leddar, "leddar.")
