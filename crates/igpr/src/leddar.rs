@@ -66,6 +66,7 @@ use crate::error::{Error, Result};
 /// | `weak_amplitude` | 10 | amplitude (sensor units) below which an echo's range noise grows as √(`weak_amplitude` / a); used when amplitudes are given ([`FeatureExtractor::analyse_with_amplitudes`]) | ≥ 0 |
 /// | `step_z` | 3.0 | a drop must be this many standard deviations deep: h ≥ `step_z`·σh, σh from the parallel-line fit with the per-return noise model (plus `step_sd_floor_m`) | ≥ 0 |
 /// | `step_sd_floor_m` | 0.005 | systematic part of σh (range bias of ±5 cm bends the ground by a few mm over the fan; litter) | ≥ 0 |
+/// | `walker_height_sd_m` | 0.02 | spread of the sensor's height above the pavement the walker stands on (the handle bar's bounce while walking): prior on a drop's pavement line at x = 0, which keeps the walker's pitch from being read as a shallow drop or hiding one | > 0 |
 /// | `step_min_pavement` | 1 | pavement returns (iGPR inliers before the edge) a drop needs | ≥ 1 |
 /// | `step_walker_points` | 3 | with fewer pavement returns, a drop's pavement line must also be the nearer one to the walker's ground: c ≤ h/3 at x = 0 | ≥ 0 |
 /// | `noise_scale_min` | 0.5 | the frame's residuals may shrink the noise model's σ to this fraction of it, no further | > 0 |
@@ -111,6 +112,8 @@ pub struct LeddarParams {
     pub step_z: f64,
     /// Systematic floor of the drop height's standard deviation, metres.
     pub step_sd_floor_m: f64,
+    /// Spread of the sensor's height above the walker's pavement, metres.
+    pub walker_height_sd_m: f64,
     /// Pavement returns a drop needs.
     pub step_min_pavement: usize,
     /// Pavement returns from which a drop needs no walker-level check.
@@ -143,6 +146,7 @@ impl Default for LeddarParams {
             weak_amplitude: 10.0,
             step_z: 3.0,
             step_sd_floor_m: 0.005,
+            walker_height_sd_m: 0.02,
             step_min_pavement: 1,
             step_walker_points: 3,
             noise_prior_dof: 4.0,
@@ -381,6 +385,7 @@ impl FeatureExtractor {
             ("pitch_sd_deg", params.pitch_sd_deg),
             ("single_return_drop_m", params.single_return_drop_m),
             ("t_d_above", params.t_d_above),
+            ("walker_height_sd_m", params.walker_height_sd_m),
             ("noise_prior_dof", params.noise_prior_dof),
             ("noise_scale_min", params.noise_scale_min),
         ] {
@@ -872,12 +877,15 @@ impl FeatureExtractor {
     /// Height, edge distance and common slope of a drop, from the pavement returns `pave` and
     /// the lower returns `low` (both inliers): the walker's pitch tilts the pavement and the
     /// surface beyond alike, so they are fitted as parallel lines z = c + s·x and
-    /// z = c + s·x − h (least squares; slope prior `pitch_sd_deg` against σn). The drop is the
-    /// perpendicular offset h·cos δ, δ = atan s; the edge lies midway between the last pavement
-    /// return and where the ray to the first lower return crossed the pavement line, both
-    /// measured along the pitch-corrected ground. The standard deviation of h comes from the
-    /// weighted normal equations under the per-return noise `sd` (same slope prior), scaled
-    /// by the frame's own residual noise level. `None` for degenerate normal equations.
+    /// z = c + s·x − h by least squares weighted with the per-return noise `sd`, with priors
+    /// on the slope (`pitch_sd_deg`) and on the pavement height at the walker (c ≈ 0 within
+    /// `walker_height_sd_m`: without it a pitch of 1–2° and a shallow drop seen at the far end
+    /// of the fan explain the returns alike). The drop is the perpendicular offset h·cos δ,
+    /// δ = atan s; the edge lies midway between the last pavement return and where the ray to
+    /// the first lower return crossed the pavement line, both measured along the
+    /// pitch-corrected ground. The standard deviation of h comes from the same normal
+    /// equations, scaled by the frame's own residual noise level. `None` for degenerate normal
+    /// equations.
     fn drop_geometry(
         &self,
         x: &[f64],
@@ -886,22 +894,20 @@ impl FeatureExtractor {
         pave: &[usize],
         low: &[usize],
     ) -> Option<DropFit> {
-        let lam_s = self.slope_ridge();
-        let mut a = [[0.0; 3]; 3];
-        let mut b = [0.0; 3];
         let mut aw = [[0.0; 3]; 3];
         let mut bw = [0.0; 3];
         for (set, lower) in [(pave, 0.0), (low, -1.0)] {
             for &i in set {
-                add_normal_row(&mut a, &mut b, [1.0, x[i], lower], z[i]);
                 let w = 1.0 / sd[i].max(1e-6);
                 add_normal_row(&mut aw, &mut bw, [w, w * x[i], w * lower], w * z[i]);
             }
         }
-        a[1][1] += lam_s;
+        // The priors in the same units: the slope's ridge is σn² / tan²(pitch_sd) against
+        // residuals of std σn, and c ~ N(0, walker_height_sd²).
         let sn2 = self.params.theta.sigma_n.powi(2);
-        aw[1][1] += lam_s / sn2;
-        let [c, s, h] = solve3(a, b)?;
+        aw[1][1] += self.slope_ridge() / sn2;
+        aw[0][0] += 1.0 / self.params.walker_height_sd_m.powi(2);
+        let [c, s, h] = solve3(aw, bw)?;
         let var_h = solve3(aw, [0.0, 0.0, 1.0])?[2];
         // Noise scale of this frame relative to the model: the normalised residuals' variance,
         // with `noise_prior_dof` pseudo-observations at 1 (few returns say little about it),

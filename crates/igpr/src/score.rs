@@ -53,6 +53,12 @@ pub struct Accuracy {
     pub step_frames: usize,
     /// Of those, frames where a step was detected.
     pub step_detected: usize,
+    /// Step frames where at least one real echo (not spurious) came from beyond the edge: a
+    /// drop the returns can show at all (the others lost every such echo: dark or wet
+    /// asphalt, dropouts).
+    pub seen_step_frames: usize,
+    /// Of those, frames where a step was detected.
+    pub seen_step_detected: usize,
     /// Median |estimated − true| step height over detected step frames, metres.
     pub median_step_height_error_m: Option<f64>,
     /// Median |estimated − true| step distance over detected step frames, metres.
@@ -86,6 +92,11 @@ impl Accuracy {
     /// Fraction of step frames with a detected step.
     pub fn detection_rate(&self) -> Option<f64> {
         ratio(self.step_detected, self.step_frames)
+    }
+
+    /// Fraction of the seen step frames (an echo from beyond the edge) with a detected step.
+    pub fn seen_detection_rate(&self) -> Option<f64> {
+        ratio(self.seen_step_detected, self.seen_step_frames)
     }
 
     /// Fraction of spurious returns called outliers.
@@ -161,6 +172,13 @@ impl Scorer {
             .is_some_and(|d| d > fmin && d < fmax - 0.05);
         if visible && t.step_height_m >= MIN_STEP_M {
             acc.step_frames += 1;
+            let seen = t
+                .channels
+                .iter()
+                .zip(distances)
+                .any(|(c, d)| c.beyond_edge && !c.spurious && d.is_some());
+            acc.seen_step_frames += usize::from(seen);
+            acc.seen_step_detected += usize::from(seen && det);
             if det {
                 acc.step_detected += 1;
                 if let (Some(eh), Some(ed), Some(td)) = (
@@ -270,6 +288,36 @@ mod tests {
         let dd = a.median_step_distance_error_m.ok_or("no distance error")?;
         assert!(dh < 0.015 && dd < 0.1, "dh {dh} dd {dd}");
         assert_eq!(a.undefined_frames, 0);
+        Ok(())
+    }
+
+    #[test]
+    fn a_step_without_an_echo_from_beyond_is_counted_but_not_seen() -> R {
+        let g = LeddarGeometry::default();
+        let (lo, hi) = Scorer::new(&g).footprint_m();
+        let seen = frame(&g, 0.5 * (lo + hi), 0.12);
+        // The same step with every beam beyond the edge lost (dark wet asphalt), and one
+        // whose only echo from beyond is spurious.
+        let mut lost = seen;
+        let mut spurious_only = seen;
+        let mut first = true;
+        for c in 0..N_CHANNELS {
+            if lost.1.channels[c].beyond_edge {
+                lost.0[c] = None;
+                if first {
+                    spurious_only.1.channels[c].spurious = true;
+                    first = false;
+                } else {
+                    spurious_only.0[c] = None;
+                }
+            }
+        }
+        assert!(!first, "the step frame has beams beyond its edge");
+        let a = score(&[seen, lost, spurious_only])?;
+        assert_eq!((a.step_frames, a.seen_step_frames), (3, 1));
+        assert_eq!(a.seen_step_detected, 1);
+        assert_eq!(a.seen_detection_rate(), Some(1.0));
+        assert!(a.step_detected >= 1);
         Ok(())
     }
 

@@ -190,21 +190,26 @@ fn posed_frame(
 #[test]
 fn pitch_and_bounce_do_not_bias_the_drop() -> R {
     // ±2° of pitch tilts the pavement by ±3.5 cm per metre in the sensor frame; the height is
-    // measured between two parallel lines, so it stays exact (the old profile-residual median
-    // was off by 2–4 cm here, and missed the 6 cm drop far out).
+    // measured between two parallel lines, so pitch alone leaves it within a few mm (the old
+    // profile-residual median was off by 2–4 cm here, and missed the 6 cm drop far out). A
+    // bounce of the sensor is what the prior on the pavement height at the walker
+    // (`walker_height_sd_m`) weighs against the returns: within that prior's spread it moves
+    // the height by less than a centimetre (the goal is 1.5 cm).
     let g = LeddarGeometry::default();
     let ex = extractor(&g)?;
-    for pitch in [-2.0, 2.0] {
-        for (edge, drop) in [(1.4, 0.10), (2.4, 0.06), (2.0, 0.15)] {
-            let f = ex.features(&posed_frame(&g, edge, drop, pitch, 0.015))?;
-            let tag = format!("pitch {pitch} edge {edge} drop {drop}: {f:?}");
-            assert_eq!(f.step_detected, Some(true), "{tag}");
-            let h = f.step_height_m.ok_or("height")?;
-            let dist = f.step_distance_m.ok_or("distance")?;
-            assert!((h - drop).abs() <= 0.005, "{tag}");
-            assert!((dist - edge).abs() <= 0.10, "{tag}");
-            let s = f.slope.ok_or("slope")?;
-            assert!((s - pitch.to_radians().tan()).abs() < 0.01, "{tag}");
+    for (bounce, tol) in [(0.0, 0.005), (0.015, 0.01), (-0.015, 0.01)] {
+        for pitch in [-2.0, 2.0] {
+            for (edge, drop) in [(1.4, 0.10), (2.4, 0.06), (2.0, 0.15)] {
+                let f = ex.features(&posed_frame(&g, edge, drop, pitch, bounce))?;
+                let tag = format!("pitch {pitch} bounce {bounce} edge {edge} drop {drop}: {f:?}");
+                assert_eq!(f.step_detected, Some(true), "{tag}");
+                let h = f.step_height_m.ok_or("height")?;
+                let dist = f.step_distance_m.ok_or("distance")?;
+                assert!((h - drop).abs() <= tol, "{tag}");
+                assert!((dist - edge).abs() <= 0.10, "{tag}");
+                let s = f.slope.ok_or("slope")?;
+                assert!((s - pitch.to_radians().tan()).abs() < 0.01, "{tag}");
+            }
         }
     }
     Ok(())

@@ -73,6 +73,10 @@ pub(crate) struct NoiseRow {
     pub(crate) step_detected: usize,
     /// `step_detected / step_frames`.
     pub(crate) detection_rate: Option<f64>,
+    /// Step frames with at least one real echo from beyond the edge.
+    pub(crate) seen_step_frames: usize,
+    /// Fraction of those with a detected step.
+    pub(crate) seen_detection_rate: Option<f64>,
     /// Median |estimated − true| step height over detected step frames, metres.
     pub(crate) median_step_height_error_m: Option<f64>,
     /// Median |estimated − true| step distance over detected step frames, metres.
@@ -213,6 +217,8 @@ fn score_setting(
         step_frames: acc.step_frames,
         step_detected: acc.step_detected,
         detection_rate: acc.detection_rate(),
+        seen_step_frames: acc.seen_step_frames,
+        seen_detection_rate: acc.seen_detection_rate(),
         median_step_height_error_m: acc.median_step_height_error_m,
         median_step_distance_error_m: acc.median_step_distance_error_m,
         false_step_frames: acc.false_step_frames,
@@ -315,22 +321,25 @@ pub(crate) fn bench_igpr(args: &Args) -> anyhow::Result<BenchIgprResult> {
         if r.amplitudes { "used" } else { "not used" }
     )?;
     outln!(
-        "  {:<8} {:>6} {:>15} {:>8} {:>8} {:>20} {:>16} {:>10}",
+        "  {:<8} {:>6} {:>15} {:>15} {:>8} {:>8} {:>20} {:>16} {:>9} {:>10}",
         "noise",
         "steps",
         "detected",
+        "of seen",
         "|dh|",
         "|dd|",
         "false steps",
         "outlier recall",
+        "> 3 cm",
         "pave f.o."
     )?;
     for w in &r.rows {
         outln!(
-            "  {:<8} {:>6} {:>15} {:>8} {:>8} {:>20} {:>16} {:>10}",
+            "  {:<8} {:>6} {:>15} {:>15} {:>8} {:>8} {:>20} {:>16} {:>9} {:>10}",
             w.noise,
             w.step_frames,
             format!("{} ({})", w.step_detected, pc(w.detection_rate)),
+            format!("{} of {}", pc(w.seen_detection_rate), w.seen_step_frames),
             cm(w.median_step_height_error_m),
             cm(w.median_step_distance_error_m),
             format!(
@@ -340,11 +349,12 @@ pub(crate) fn bench_igpr(args: &Args) -> anyhow::Result<BenchIgprResult> {
                 pc(w.false_step_rate)
             ),
             format!("{} of {}", pc(w.outlier_recall), w.spurious_returns),
+            pc(w.outlier_recall_off_ground),
             pc(w.pavement_false_outlier_rate)
         )?;
     }
     outln!(
-        "  (steps: true drops >= 5 cm in view; goals: |dh| <= 1.5 cm, |dd| <= 10 cm median, false steps <= 5 % of edge-free frames, outlier recall >= 95 %)"
+        "  (steps: true drops >= 5 cm in view; seen: with an echo from beyond the edge; outlier recall over all spurious returns, then over those > 3 cm off the ground; goals: |dh| <= 1.5 cm, |dd| <= 10 cm median, false steps <= 5 % of edge-free frames, outlier recall >= 95 %)"
     )?;
     let undefined: Vec<String> = r
         .rows
