@@ -228,10 +228,15 @@ pub fn select(
     let gap = p.cluster_gap_deg.to_radians();
     let win = p.road_window_deg.to_radians();
     let mut out = Vec::new();
+    let mut keyed: Vec<(f32, u32)> = Vec::new();
     for ring in &mut rings {
-        ring.sort_unstable_by(|&a, &b| {
-            part.azimuth[a as usize].total_cmp(&part.azimuth[b as usize])
-        });
+        // By azimuth, on (azimuth, index) pairs: a ring in scan order is one or two sorted
+        // runs, which the stable sort merges in linear time (ties keep the file's order).
+        keyed.clear();
+        keyed.extend(ring.iter().map(|&i| (part.azimuth[i as usize], i)));
+        keyed.sort_by(|a, b| a.0.total_cmp(&b.0));
+        ring.clear();
+        ring.extend(keyed.iter().map(|k| k.1));
         let n = ring.len();
         let obs: Vec<usize> = (0..n).filter(|&k| obstacle[ring[k] as usize]).collect();
         if obs.is_empty() || obs.len() == n {

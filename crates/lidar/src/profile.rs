@@ -150,9 +150,24 @@ pub struct RoadModel {
 impl RoadModel {
     /// Road height at range `r` (metres) in segment `seg`, linear between sector centres.
     pub fn height_at(&self, seg: usize, r: f32) -> f32 {
+        let e = &self.grid.radii_m;
+        let k = e.partition_point(|&v| v <= f64::from(r)).max(1) - 1;
+        self.interpolate(seg, k.min(self.grid.n_radial() - 1), r)
+    }
+
+    /// [`RoadModel::height_at`] for a point whose sector (`segment * n_radial + radial`, as in
+    /// [`Partition::sector`]) is known: the same value without searching for its radial bin.
+    pub fn height_in(&self, sector: usize, r: f32) -> f32 {
+        let nr = self.grid.n_radial();
+        self.interpolate(sector / nr, sector % nr, r)
+    }
+
+    /// Linear interpolation between the centres around range `r`, which lies in radial bin `k`
+    /// (or beyond the grid, clamped) of segment `seg`.
+    fn interpolate(&self, seg: usize, k: usize, r: f32) -> f32 {
         let nr = self.grid.n_radial();
         let h = &self.height[seg * nr..(seg + 1) * nr];
-        let r = r as f64;
+        let r = f64::from(r);
         let e = &self.grid.radii_m;
         let c = |n: usize| 0.5 * (e[n] + e[n + 1]);
         if r <= c(0) {
@@ -161,7 +176,6 @@ impl RoadModel {
         if r >= c(nr - 1) {
             return h[nr - 1];
         }
-        let k = (e.partition_point(|&v| v <= r).max(1) - 1).min(nr - 1);
         let (a, b) = if r >= c(k) {
             (k, (k + 1).min(nr - 1))
         } else {
@@ -458,7 +472,7 @@ fn lift(points: &[Point], part: &Partition, p: &ProfileParams, height: &mut [f32
             continue;
         }
         let seg = s as usize / nr;
-        let e = q.z - tmp.height_at(seg, part.range[i]);
+        let e = q.z - tmp.height_in(s as usize, part.range[i]);
         let b = ((e - LO) / STEP).floor();
         if b >= 0.0 && (b as usize) < BINS {
             hist[seg * BINS + b as usize] += 1;
@@ -495,7 +509,15 @@ pub fn height_above(points: &[Point], part: &Partition, model: &RoadModel) -> Ve
         .par_iter()
         .with_min_len(4096)
         .zip(part.range.par_iter().zip(part.azimuth.par_iter()))
-        .map(|(pt, (&r, &az))| pt.z - model.height_at(model.grid.segment_of(az), r))
+        .zip(part.sector.par_iter())
+        .map(|((pt, (&r, &az)), &s)| {
+            let h = if s == OUTSIDE {
+                model.height_at(model.grid.segment_of(az), r)
+            } else {
+                model.height_in(s as usize, r)
+            };
+            pt.z - h
+        })
         .collect()
 }
 
