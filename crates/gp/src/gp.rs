@@ -327,6 +327,26 @@ impl GpValidParams {
         fit.optimisation = report;
         Ok(fit)
     }
+
+    /// [`GpValidParams::fit`] at the fixed θ with the kernel values between training points
+    /// given by `k(i, j)` (= θ.k(x[i], x[j]), e.g. from a Gram matrix computed once for many
+    /// fits on subsets of the same points): the same fit, bit for bit. `None` when θ is
+    /// learned.
+    pub(crate) fn fit_with_kernel(
+        &self,
+        x: &[f64],
+        y: &[f64],
+        k: impl Fn(usize, usize) -> f64,
+    ) -> Option<Result<GpFit>> {
+        let p = &self.0;
+        if p.learn {
+            return None;
+        }
+        Some(
+            check_data(x, y, 1, p.allow_duplicate_x)
+                .and_then(|()| GpFit::factor_with(x, y, p.theta, p.max_jitter, k)),
+        )
+    }
 }
 
 /// Validate training data: equal lengths, at least `need` points, finite, no duplicate x.
@@ -379,15 +399,28 @@ pub(crate) fn factor_kernel(
     max_jitter: f64,
     stack: &mut MemStack,
 ) -> Result<f64> {
-    let n = x.len();
+    factor_kernel_with(a, x.len(), theta, max_jitter, stack, |i, j| {
+        theta.k(x[i], x[j])
+    })
+}
+
+/// [`factor_kernel`] for `n` points whose kernel values `k(i, j)` (i > j) come from elsewhere.
+pub(crate) fn factor_kernel_with(
+    a: &mut Mat<f64>,
+    n: usize,
+    theta: &Theta,
+    max_jitter: f64,
+    stack: &mut MemStack,
+    k: impl Fn(usize, usize) -> f64,
+) -> Result<f64> {
     let diag = theta.sigma_f * theta.sigma_f + theta.sigma_n * theta.sigma_n;
     let mut jitter = 0.0;
     loop {
         for j in 0..n {
             let col = a.col_as_slice_mut(j);
             col[j] = diag + jitter;
-            for i in (j + 1)..n {
-                col[i] = theta.k(x[i], x[j]);
+            for (i, c) in col.iter_mut().enumerate().take(n).skip(j + 1) {
+                *c = k(i, j);
             }
         }
         match cholesky_in_place(
@@ -459,6 +492,17 @@ pub struct GpFit {
 impl GpFit {
     /// Factor the kernel at a fixed θ (data assumed validated).
     pub(crate) fn factor(x: &[f64], y: &[f64], theta: Theta, max_jitter: f64) -> Result<GpFit> {
+        GpFit::factor_with(x, y, theta, max_jitter, |i, j| theta.k(x[i], x[j]))
+    }
+
+    /// [`GpFit::factor`] with the kernel values `k(i, j)` between training points given.
+    pub(crate) fn factor_with(
+        x: &[f64],
+        y: &[f64],
+        theta: Theta,
+        max_jitter: f64,
+        k: impl Fn(usize, usize) -> f64,
+    ) -> Result<GpFit> {
         let n = x.len();
         let mut buf = MemBuffer::new(cholesky_in_place_scratch::<f64>(
             n,
@@ -466,7 +510,7 @@ impl GpFit {
             Default::default(),
         ));
         let mut l = Mat::<f64>::zeros(n, n);
-        let jitter = factor_kernel(&mut l, x, &theta, max_jitter, MemStack::new(&mut buf))?;
+        let jitter = factor_kernel_with(&mut l, n, &theta, max_jitter, MemStack::new(&mut buf), k)?;
         let mut alpha = y.to_vec();
         forward_solve(&l, &mut alpha);
         // lml = -½ yᵀK⁻¹y − Σ ln Lᵢᵢ − n/2 ln 2π, with ‖L⁻¹y‖² = yᵀK⁻¹y.
@@ -508,8 +552,18 @@ impl GpFit {
 
     /// Posterior mean and latent variance Var[f(x*)] (without σn²) at one point.
     pub fn predict_one(&self, xs: f64, scratch: &mut Vec<f64>) -> (f64, f64) {
+        self.predict_one_with(|j| self.theta.k(xs, self.x[j]), scratch)
+    }
+
+    /// [`GpFit::predict_one`] with the test point's kernel values against the training points
+    /// given by `kstar(j)` (= θ.k(x*, x[j])).
+    pub(crate) fn predict_one_with(
+        &self,
+        kstar: impl Fn(usize) -> f64,
+        scratch: &mut Vec<f64>,
+    ) -> (f64, f64) {
         scratch.clear();
-        scratch.extend(self.x.iter().map(|&xi| self.theta.k(xs, xi)));
+        scratch.extend((0..self.x.len()).map(kstar));
         let mean: f64 = scratch.iter().zip(&self.alpha).map(|(k, a)| k * a).sum();
         forward_solve(&self.l, scratch);
         let v2: f64 = scratch.iter().map(|v| v * v).sum();

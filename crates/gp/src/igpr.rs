@@ -294,6 +294,12 @@ pub struct IgprFit {
     mean_line: Option<Line>,
     t_m: f64,
     t_d: f64,
+    /// Abscissae of the points fitted (in the fit's frame).
+    x_fit: Vec<f64>,
+    /// Indices (into `x_fit`) of the final GP's support vectors.
+    support: Vec<usize>,
+    /// Kernel values between the points fitted, row-major, when θ was fixed.
+    gram: Option<Vec<f64>>,
 }
 
 impl IgprFit {
@@ -315,6 +321,23 @@ impl IgprFit {
     /// Mean and predictive variance Var\[f\] + σn² at one abscissa; `scratch` avoids allocation.
     pub fn predict_one(&self, x: f64, scratch: &mut Vec<f64>) -> (f64, f64) {
         let (m, v) = self.gp.predict_one(x, scratch);
+        let sn = self.theta.sigma_n;
+        (m + self.prior(x), v + sn * sn)
+    }
+
+    /// [`IgprFit::predict_one`] at the `i`-th of the points the fit was given (its abscissa in
+    /// the fit's frame), bit for bit, from the kernel values the fit already computed when θ
+    /// was fixed. Panics when `i` is not below the number of points fitted.
+    pub fn predict_at_point(&self, i: usize, scratch: &mut Vec<f64>) -> (f64, f64) {
+        let x = self.x_fit[i];
+        let (m, v) = match &self.gram {
+            Some(g) => {
+                let n = self.x_fit.len();
+                self.gp
+                    .predict_one_with(|j| g[i * n + self.support[j]], scratch)
+            }
+            None => self.gp.predict_one(x, scratch),
+        };
         let sn = self.theta.sigma_n;
         (m + self.prior(x), v + sn * sn)
     }
@@ -402,13 +425,16 @@ impl IgprValidParams {
             return;
         }
         let cell = |i: usize| ((x[i] / ls).floor() as i64, (y[i] / ls).floor() as i64);
-        let mut order: Vec<usize> = train.to_vec();
-        order.sort_by_key(|&i| cell(i));
+        // Each point's cell computed once; the stable sort keeps the points of a cell in
+        // `train` order.
+        let mut cells: Vec<((i64, i64), usize)> = train.iter().map(|&i| (cell(i), i)).collect();
+        cells.sort_by_key(|&(c, _)| c);
+        let order: Vec<usize> = cells.iter().map(|&(_, i)| i).collect();
         let mut s = 0;
         while s < order.len() {
-            let c = cell(order[s]);
+            let c = cells[s].0;
             let mut e = s + 1;
-            while e < order.len() && cell(order[e]) == c {
+            while e < order.len() && cells[e].0 == c {
                 e += 1;
             }
             let k = (e - s) as f64;
@@ -459,7 +485,22 @@ impl IgprValidParams {
         let mut tested = vec![false; n];
         let mut next = vec![false; n];
         let mut gp_params = self.gp.clone();
-        let mut best: Option<(GpFit, Option<Line>, usize)> = None;
+        // At a fixed θ every round fits and tests on the same points: their kernel values are
+        // computed once (k is symmetric bit for bit, so the fits are the same).
+        let gram: Option<Vec<f64>> = (!p.learn).then(|| {
+            let theta = self.gp.theta();
+            let mut g = vec![0.0; n * n];
+            for i in 0..n {
+                for j in 0..i {
+                    let v = theta.k(x[i], x[j]);
+                    g[i * n + j] = v;
+                    g[j * n + i] = v;
+                }
+                g[i * n + i] = theta.k(x[i], x[i]);
+            }
+            g
+        });
+        let mut best: Option<(GpFit, Option<Line>, Vec<usize>)> = None;
         let mut iterations = 0;
         let mut converged = false;
         for it in 1..=p.max_iterations {
@@ -480,7 +521,12 @@ impl IgprValidParams {
                     *yv -= l.at(xv);
                 }
             }
-            let gp = gp_params.fit(&xs, &ys)?;
+            let gp = match &gram {
+                Some(g) => gp_params
+                    .fit_with_kernel(&xs, &ys, |i, j| g[ssv[i] * n + ssv[j]])
+                    .unwrap_or_else(|| gp_params.fit(&xs, &ys))?,
+                None => gp_params.fit(&xs, &ys)?,
+            };
             if p.learn {
                 // Warm-start the next round's learning at this round's optimum.
                 gp_params = GpParams::new(gp.theta())
@@ -503,7 +549,10 @@ impl IgprValidParams {
                 let t = x[i] >= lo - p.test_extension && x[i] <= hi + p.test_extension;
                 tested[i] = t;
                 next[i] = if t {
-                    let (m, v) = gp.predict_one(x[i], &mut scratch);
+                    let (m, v) = match &gram {
+                        Some(g) => gp.predict_one_with(|j| g[i * n + ssv[j]], &mut scratch),
+                        None => gp.predict_one(x[i], &mut scratch),
+                    };
                     let m = m + line.map_or(0.0, |l| l.at(x[i]));
                     let c = v + sn2;
                     c <= p.t_m && (y[i] - m).abs() <= p.t_d * c.sqrt()
@@ -515,20 +564,20 @@ impl IgprValidParams {
             if n_in < p.min_points {
                 // Too few survivors: keep the last model and its inlier set.
                 if best.is_none() {
-                    best = Some((gp, line, ssv.len()));
+                    best = Some((gp, line, ssv.clone()));
                     mask.copy_from_slice(&next);
                 }
                 break;
             }
             let same = next == mask;
             mask.copy_from_slice(&next);
-            best = Some((gp, line, ssv.len()));
+            best = Some((gp, line, ssv.clone()));
             if same {
                 converged = true;
                 break;
             }
         }
-        let Some((gp, mean_line, n_support)) = best else {
+        let Some((gp, mean_line, support)) = best else {
             return Err(Error::TooFewPoints {
                 got: 0,
                 need: p.min_points,
@@ -540,13 +589,16 @@ impl IgprValidParams {
             theta: gp.theta(),
             iterations,
             converged,
-            n_support,
+            n_support: support.len(),
             profile: Profile::default(),
             rotation,
             gp,
             mean_line,
             t_m: p.t_m,
             t_d: p.t_d,
+            x_fit: x.to_vec(),
+            support,
+            gram,
         };
         if p.profile_points > 0 {
             let (lo, hi) = x
@@ -598,6 +650,40 @@ mod tests {
         }
         assert!(fit.converged);
         assert_eq!(fit.profile.x.len(), 64);
+        Ok(())
+    }
+
+    #[test]
+    fn a_fixed_theta_fit_reuses_its_kernel_values_bit_for_bit() -> Result<()> {
+        // Fixed θ: the rounds' fits and tests read one Gram matrix of the points; the same
+        // predictions computed from θ directly must match it to the bit.
+        let (x, mut y) = ground(40);
+        for &i in &[5, 6, 21, 33] {
+            y[i] += 0.3;
+        }
+        let fit = IgprParams::default()
+            .fixed_theta(Theta::new(0.05, 1.0, 0.01))
+            .ssv_resolution(0.25)
+            .check()?
+            .fit(&x, &y)?;
+        assert!(fit.n_support < x.len(), "the support set is a subset");
+        let mut scratch = Vec::new();
+        for i in 0..x.len() {
+            let (m, c) = fit.predict_at_point(i, &mut scratch);
+            let (m0, c0) = fit.predict_one(x[i], &mut scratch);
+            assert_eq!(
+                (m.to_bits(), c.to_bits()),
+                (m0.to_bits(), c0.to_bits()),
+                "point {i}"
+            );
+            if fit.converged && fit.tested[i] {
+                assert_eq!(fit.inliers[i], fit.is_inlier_at(x[i], y[i], &mut scratch));
+            }
+        }
+        assert!(fit.converged);
+        for i in [5, 6, 21, 33] {
+            assert!(!fit.inliers[i], "spike {i} is an outlier");
+        }
         Ok(())
     }
 

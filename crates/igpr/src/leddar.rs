@@ -580,7 +580,7 @@ impl FeatureExtractor {
         let near = (0..n).min_by(|&a, &b| x[a].total_cmp(&x[b])).unwrap_or(0);
         let mut fit = fit;
         for i in 0..n {
-            let (m, c) = fit.predict_one(x[i], &mut scratch);
+            let (m, c) = fit.predict_at_point(i, &mut scratch);
             resid[i] = zf[i] - m;
             if i == near {
                 gp_near = m;
