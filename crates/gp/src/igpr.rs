@@ -330,14 +330,7 @@ impl IgprFit {
     /// was fixed. Panics when `i` is not below the number of points fitted.
     pub fn predict_at_point(&self, i: usize, scratch: &mut Vec<f64>) -> (f64, f64) {
         let x = self.x_fit[i];
-        let (m, v) = match &self.gram {
-            Some(g) => {
-                let n = self.x_fit.len();
-                self.gp
-                    .predict_one_with(|j| g[i * n + self.support[j]], scratch)
-            }
-            None => self.gp.predict_one(x, scratch),
-        };
+        let (m, v) = predict_point(&self.gp, self.gram.as_deref(), &self.support, i, x, scratch);
         let sn = self.theta.sigma_n;
         (m + self.prior(x), v + sn * sn)
     }
@@ -487,7 +480,7 @@ impl IgprValidParams {
         let mut gp_params = self.gp.clone();
         // At a fixed θ every round fits and tests on the same points: their kernel values are
         // computed once (k is symmetric bit for bit, so the fits are the same).
-        let gram: Option<Vec<f64>> = (!p.learn).then(|| {
+        let gram: Option<Vec<f64>> = (!self.gp.learns()).then(|| {
             let theta = self.gp.theta();
             let mut g = vec![0.0; n * n];
             for i in 0..n {
@@ -549,10 +542,7 @@ impl IgprValidParams {
                 let t = x[i] >= lo - p.test_extension && x[i] <= hi + p.test_extension;
                 tested[i] = t;
                 next[i] = if t {
-                    let (m, v) = match &gram {
-                        Some(g) => gp.predict_one_with(|j| g[i * n + ssv[j]], &mut scratch),
-                        None => gp.predict_one(x[i], &mut scratch),
-                    };
+                    let (m, v) = predict_point(&gp, gram.as_deref(), &ssv, i, x[i], &mut scratch);
                     let m = m + line.map_or(0.0, |l| l.at(x[i]));
                     let c = v + sn2;
                     c <= p.t_m && (y[i] - m).abs() <= p.t_d * c.sqrt()
@@ -620,6 +610,26 @@ impl IgprValidParams {
             fit.profile = Profile { x: grid, mean, var };
         }
         Ok(fit)
+    }
+}
+
+/// Posterior mean and latent variance of `gp`, fitted on the points `support`, at point `i`
+/// (abscissa `x`) of the points whose kernel values `gram` holds (row-major, n × n); from θ at
+/// `x` without them. The same values either way, bit for bit.
+fn predict_point(
+    gp: &GpFit,
+    gram: Option<&[f64]>,
+    support: &[usize],
+    i: usize,
+    x: f64,
+    scratch: &mut Vec<f64>,
+) -> (f64, f64) {
+    match gram {
+        Some(g) => {
+            let n = g.len().isqrt();
+            gp.predict_one_with(|j| g[i * n + support[j]], scratch)
+        }
+        None => gp.predict_one(x, scratch),
     }
 }
 
