@@ -374,6 +374,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
             threads,
             workers: 1,
             batch: Some(1),
+            tract_conv: false,
         }
     };
     let mut model = OnnxModel::load(&args.model, opts).map_err(bad_input)?;

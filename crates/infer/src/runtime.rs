@@ -33,6 +33,9 @@ pub struct InferOptions {
     /// of another size are still accepted (run in chunks of this size, the last zero-padded). A
     /// symbolic plan runs a whole share of a batch at once.
     pub batch: Option<usize>,
+    /// Convolutions on tract's own plan (Pad + im2col + matrix kernel) instead of
+    /// [`crate::conv::PlaneConv`]; for comparisons, the logits agree within 1e-5.
+    pub tract_conv: bool,
 }
 
 impl Default for InferOptions {
@@ -41,6 +44,7 @@ impl Default for InferOptions {
             threads: 1,
             workers: 1,
             batch: None,
+            tract_conv: false,
         }
     }
 }
@@ -53,6 +57,7 @@ impl InferOptions {
             threads: 1,
             workers: workers.max(1),
             batch: Some(1),
+            tract_conv: false,
         }
     }
 }
@@ -241,6 +246,10 @@ impl OnnxModel {
                 typed = typed.set_symbols(&subs).map_err(|e| onnx_err(path, e))?;
                 fixed = Some(n);
             }
+        }
+        if !opts.tract_conv {
+            typed = typed.into_decluttered().map_err(|e| onnx_err(path, e))?;
+            crate::conv::fuse_convs(&mut typed).map_err(|e| onnx_err(path, e))?;
         }
         let threads = opts.threads.max(1);
         let run_opts = RunOptions {

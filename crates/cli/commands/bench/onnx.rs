@@ -31,6 +31,10 @@ pub(crate) struct Args {
     /// per operator kind).
     #[arg(long)]
     profile: bool,
+    /// Run the convolutions on tract's own plan (Pad + im2col + matrix kernel) instead of
+    /// curb-infer's phase-plane convolution, to compare the two.
+    #[arg(long)]
+    tract_conv: bool,
 }
 
 /// The `--json` document.
@@ -52,6 +56,8 @@ pub(crate) struct BenchResult {
     /// The build the figures come from: `release` (no debug assertions in curbfuse or its
     /// dependencies) or `dev`.
     pub(crate) profile: &'static str,
+    /// Which convolution ran: `plane` (curb-infer's phase-plane convolution) or `tract`.
+    pub(crate) conv: &'static str,
 }
 
 /// Deterministic inputs in [-1, 1] ([`Batch::synthetic`]), `n` frames, for the model's branches.
@@ -115,17 +121,25 @@ pub(crate) fn throughput32(model: &mut OnnxModel) -> anyhow::Result<f64> {
 /// `predict` runs on a device), throughput on batches of 32 with that plan and one state per
 /// worker (what `val` and `predict --data` run), and for comparison batch-1 latency of the
 /// symbolic-batch plan and throughput of a plan specialized to 32.
-pub(crate) fn measure(path: &Path, threads: usize) -> anyhow::Result<(BenchResult, OnnxModel)> {
+pub(crate) fn measure(
+    path: &Path,
+    threads: usize,
+    tract_conv: bool,
+) -> anyhow::Result<(BenchResult, OnnxModel)> {
     let threads = threads.max(1);
     let load = |opts| OnnxModel::load(path, opts).map_err(bad_input);
     let single = |batch| InferOptions {
         threads,
         workers: 1,
         batch,
+        tract_conv,
     };
     let mut one = load(single(Some(1)))?;
     let ms = latencies(&mut one)?;
-    let fps = throughput32(&mut load(InferOptions::frames(threads))?)?;
+    let fps = throughput32(&mut load(InferOptions {
+        tract_conv,
+        ..InferOptions::frames(threads)
+    })?)?;
     let sym = latencies(&mut load(single(None))?)?;
     let plan32 = throughput32(&mut load(single(Some(32)))?)?;
     Ok((
@@ -137,6 +151,7 @@ pub(crate) fn measure(path: &Path, threads: usize) -> anyhow::Result<(BenchResul
             batch1_symbolic_median_ms: percentile(&sym, 0.5),
             batch32_plan_fps: plan32,
             profile: crate::build_profile(),
+            conv: if tract_conv { "tract" } else { "plane" },
         },
         one,
     ))
@@ -144,25 +159,18 @@ pub(crate) fn measure(path: &Path, threads: usize) -> anyhow::Result<(BenchResul
 
 /// Run the benchmark on `model` with `threads` tract threads; print it and write `json`.
 pub(crate) fn run(args: Args) -> anyhow::Result<()> {
-    report(
-        &args.model,
-        args.threads,
-        args.json.as_deref(),
-        args.profile,
-    )
-}
-
-fn report(model: &Path, threads: usize, json: Option<&Path>, profile: bool) -> anyhow::Result<()> {
-    let (r, mut m) = measure(model, threads)?;
+    let (r, mut m) = measure(&args.model, args.threads, args.tract_conv)?;
     outln!(
-        "tract {} ({} model, {} thread(s), {} build): batch 1 median {:.3} ms, p99 {:.3} ms \
+        "tract {} ({} model, {} thread(s), {} build, {} convolution): batch 1 median {:.3} ms, \
+         p99 {:.3} ms \
          ({:.0} frames/s); batches of 32 {:.1} frames/s (batch-1 plan, {} worker(s)); \
          for comparison: batch 1 on the symbolic-batch plan {:.3} ms, a plan for batch 32 \
          {:.1} frames/s",
-        model.display(),
+        args.model.display(),
         m.branches(),
         r.threads,
         r.profile,
+        r.conv,
         r.batch1_median_ms,
         r.batch1_p99_ms,
         1e3 / r.batch1_median_ms.max(1e-9),
@@ -171,10 +179,10 @@ fn report(model: &Path, threads: usize, json: Option<&Path>, profile: bool) -> a
         r.batch1_symbolic_median_ms,
         r.batch32_plan_fps
     )?;
-    if profile {
+    if args.profile {
         print_profile(&mut m)?;
     }
-    if let Some(j) = json {
+    if let Some(j) = args.json.as_deref() {
         std::fs::write(j, serde_json::to_string_pretty(&r)?)
             .map_err(|e| anyhow::anyhow!("{}: {e}", j.display()))?;
     }
