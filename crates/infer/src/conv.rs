@@ -814,7 +814,10 @@ pub fn fuse_convs(model: &mut TypedModel) -> TractResult<usize> {
             post.push(op);
             last = OutletId::new(next, 0);
         }
-        let op = PlaneConv::new(geom, &weights, &bias, post)?;
+        // No kernel for it on this machine: the convolution stays tract's.
+        let Ok(op) = PlaneConv::new(geom, &weights, &bias, post) else {
+            continue;
+        };
         let node = &model.nodes[id];
         let mut patch = TypedModelPatch::default();
         let x = patch.tap_model(model, node.inputs[0])?;

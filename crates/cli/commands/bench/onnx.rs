@@ -24,7 +24,7 @@ pub(crate) struct Args {
     #[arg(long, default_value_t = 1)]
     threads: usize,
     /// Write the figures as JSON (`{"batch1_median_ms", "batch1_p99_ms", "batch32_fps",
-    /// "threads", "batch1_symbolic_median_ms", "batch32_plan_fps", "profile"}`).
+    /// "threads", "batch1_symbolic_median_ms", "batch32_plan_fps", "profile", "conv"}`).
     #[arg(long)]
     json: Option<PathBuf>,
     /// Also time every node of tract's batch-1 plan and print where the time goes (per node and
