@@ -681,10 +681,21 @@ fn per_channel(v: &Tensor, c_out: usize) -> TractResult<Option<Tensor>> {
     if dims[0] != 1 || dims[2] != 1 || dims[3] != 1 || (dims[1] != 1 && dims[1] != c_out) {
         return Ok(None);
     }
+    Ok(Some(channel_values(v, c_out)?))
+}
+
+/// The f32 values of `v` (one per channel, or one for all of them) as `[c_out]`.
+fn channel_values(v: &Tensor, c_out: usize) -> TractResult<Tensor> {
     let vals = v.try_as_plain_ram()?;
     let vals = vals.as_slice::<f32>()?;
-    let out: Vec<f32> = (0..c_out).map(|c| vals[c % vals.len()]).collect();
-    Ok(Some(tensor1(&out)))
+    ensure!(
+        vals.len() == 1 || vals.len() == c_out,
+        "{} values for {c_out} channels",
+        vals.len()
+    );
+    Ok(tensor1(
+        &(0..c_out).map(|c| vals[c % vals.len()]).collect::<Vec<_>>(),
+    ))
 }
 
 /// The geometry, weights and bias of `node` when [`PlaneConv`] can run it.
@@ -752,13 +763,7 @@ fn servable(
     if bias.datum_type() != DatumType::F32 || (bias.len() != geom.c_out && bias.len() != 1) {
         return Ok(None);
     }
-    let vals = bias.try_as_plain_ram()?;
-    let vals = vals.as_slice::<f32>()?;
-    let bias = tensor1(
-        &(0..geom.c_out)
-            .map(|c| vals[c % vals.len()])
-            .collect::<Vec<_>>(),
-    );
+    let bias = channel_values(&bias, geom.c_out)?;
     Ok(Some((geom, (*weights).clone(), bias)))
 }
 
