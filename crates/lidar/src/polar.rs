@@ -2,6 +2,55 @@
 //! with the same azimuth index form a segment. Each point gets its range, azimuth and sector.
 use crate::cloud::Point;
 
+/// The angle of the direction (`x`, `y`), radians in −π..π (a point's azimuth from its `y`
+/// and `x`, its elevation from its `z` and range): what `y.atan2(x)` gives, within one unit in
+/// the last place (nearly always the correctly rounded
+/// value), at a fraction of libm's cost. The argument is reduced to |t| ≤ tan(π/8) and
+/// atan(t)/t is a degree-7 polynomial in t² (relative error below 1e-12), all in f64.
+pub fn atan2(y: f32, x: f32) -> f32 {
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
+    const TAN_PI_8: f64 = 0.414_213_562_373_095_1;
+    const C: [f64; 8] = [
+        0.999_999_999_999_706_9,
+        -0.333_333_332_929_914_6,
+        0.199_999_942_971_337_55,
+        -0.142_854_255_687_984_35,
+        0.111_040_607_230_690_55,
+        -0.089_974_458_438_600_91,
+        0.069_941_048_450_920_3,
+        -0.037_975_987_314_888_715,
+    ];
+    let (yd, xd) = (f64::from(y), f64::from(x));
+    let (ax, ay) = (xd.abs(), yd.abs());
+    let (num, den) = if ay > ax { (ax, ay) } else { (ay, ax) };
+    if !(den > 0.0 && den.is_finite()) {
+        // Zeros, infinities and NaN: libm's conventions.
+        return y.atan2(x);
+    }
+    let t = num / den;
+    let (u, base) = if t > TAN_PI_8 {
+        ((t - 1.0) / (t + 1.0), FRAC_PI_4)
+    } else {
+        (t, 0.0)
+    };
+    let s = u * u;
+    let mut poly = C[7];
+    for &c in C[..7].iter().rev() {
+        poly = poly * s + c;
+    }
+    let mut a = base + u * poly;
+    if ay > ax {
+        a = FRAC_PI_2 - a;
+    }
+    if xd < 0.0 {
+        a = PI - a;
+    }
+    if y.is_sign_negative() {
+        a = -a;
+    }
+    a as f32
+}
+
 /// Sector id for points outside the grid.
 pub const OUTSIDE: u32 = u32::MAX;
 
@@ -50,14 +99,79 @@ impl PolarGrid {
         ((t * self.azimuth_bins as f64) as usize).min(self.azimuth_bins - 1)
     }
 
-    /// Radial index of a range, or `None` outside the radius array.
+    /// Radial index of a range, or `None` outside the radius array (or NaN).
     pub fn radial_of(&self, r: f32) -> Option<usize> {
         let r = r as f64;
         let e = &self.radii_m;
-        if e.len() < 2 || r < e[0] || r >= e[e.len() - 1] {
+        if e.len() < 2 || !(r >= e[0] && r < e[e.len() - 1]) {
             return None;
         }
         Some(e.partition_point(|&v| v <= r) - 1)
+    }
+}
+
+/// [`PolarGrid::radial_of`] for many ranges: a table over equal range cells, each naming the
+/// radial bin at its start, corrected by comparing with the edges (the same bins, no search).
+struct RadialIndex<'a> {
+    edges: &'a [f64],
+    first: f64,
+    inv_cell: f64,
+    start: Vec<u32>,
+}
+
+impl<'a> RadialIndex<'a> {
+    /// At most this many cells (a grid with very close edges walks a few edges per lookup).
+    const MAX_CELLS: usize = 4096;
+
+    fn new(grid: &'a PolarGrid) -> Self {
+        let e = &grid.radii_m[..];
+        if e.len() < 2 {
+            return RadialIndex {
+                edges: e,
+                first: f64::INFINITY,
+                inv_cell: 0.0,
+                start: Vec::new(),
+            };
+        }
+        let (first, last) = (e[0], e[e.len() - 1]);
+        let min_gap = e
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .fold(f64::INFINITY, f64::min);
+        let cells = ((last - first) / min_gap)
+            .ceil()
+            .clamp(1.0, Self::MAX_CELLS as f64) as usize;
+        let cell = (last - first) / cells as f64;
+        let start = (0..cells)
+            .map(|c| {
+                let r = first + c as f64 * cell;
+                (e.partition_point(|&v| v <= r).max(1) - 1) as u32
+            })
+            .collect();
+        RadialIndex {
+            edges: e,
+            first,
+            inv_cell: 1.0 / cell,
+            start,
+        }
+    }
+
+    /// The radial bin `k` with `edges[k] ≤ r < edges[k + 1]`, `None` outside the grid.
+    fn of(&self, r: f32) -> Option<usize> {
+        let r = f64::from(r);
+        let e = self.edges;
+        if self.start.is_empty() || !(r >= self.first && r < e[e.len() - 1]) {
+            return None;
+        }
+        let c = (((r - self.first) * self.inv_cell) as usize).min(self.start.len() - 1);
+        let mut k = self.start[c] as usize;
+        while k > 0 && e[k] > r {
+            k -= 1;
+        }
+        while e[k + 1] <= r {
+            k += 1;
+        }
+        Some(k)
     }
 }
 
@@ -94,6 +208,7 @@ impl Partition {
     pub fn with_floor(grid: &PolarGrid, points: &[Point], floor: Option<Floor>) -> Self {
         let n = points.len();
         let nr = grid.n_radial();
+        let radial = RadialIndex::new(grid);
         let mut p = Partition {
             range: Vec::with_capacity(n),
             azimuth: Vec::with_capacity(n),
@@ -102,11 +217,11 @@ impl Partition {
         };
         for (i, pt) in points.iter().enumerate() {
             let r = (pt.x * pt.x + pt.y * pt.y).sqrt();
-            let az = pt.y.atan2(pt.x);
+            let az = atan2(pt.y, pt.x);
             p.range.push(r);
             p.azimuth.push(az);
             let below = floor.is_some_and(|f| pt.z < f.base_m - f.per_m * r);
-            let s = match grid.radial_of(r) {
+            let s = match radial.of(r) {
                 Some(k) if !below => (grid.segment_of(az) * nr + k) as u32,
                 _ => OUTSIDE,
             };
@@ -169,5 +284,81 @@ mod tests {
         // azimuth ≈ −π → bin 0; range 3 → radial 1.
         assert_eq!(p.sector[2], 1);
         assert_eq!(p.sector[3], OUTSIDE);
+    }
+
+    #[test]
+    fn atan2_is_libms_within_one_ulp_and_nearly_always_exact() {
+        let mut state = 0x2545_F491_4F6C_DD1Du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut cases: Vec<(f32, f32)> = (0..400_000)
+            .map(|i| {
+                let scale = [1e-3, 1.0, 30.0, 1e4][i % 4];
+                (
+                    ((next() - 0.5) * scale) as f32,
+                    ((next() - 0.5) * scale) as f32,
+                )
+            })
+            .collect();
+        // The axes, the diagonals, tan(π/8) and the signed zeros.
+        for v in [0.0f32, -0.0, 1.0, -1.0, 0.414_213_57, -0.414_213_57, 3.5] {
+            for w in [0.0f32, -0.0, 1.0, -1.0, 2.414_213_6, -2.414_213_6, 3.5] {
+                cases.push((v, w));
+            }
+        }
+        let mut exact = 0;
+        for &(y, x) in &cases {
+            let want = (f64::from(y)).atan2(f64::from(x)) as f32;
+            let got = atan2(y, x);
+            if got == want {
+                exact += 1;
+            } else {
+                assert!(
+                    got == want.next_up() || got == want.next_down(),
+                    "atan2({y}, {x}): {got} against {want}"
+                );
+            }
+            assert_eq!(got.is_sign_negative(), want.is_sign_negative(), "{y} {x}");
+        }
+        assert!(
+            exact as f64 >= 0.999 * cases.len() as f64,
+            "{exact} of {}",
+            cases.len()
+        );
+        assert!(atan2(f32::NAN, 1.0).is_nan());
+        assert_eq!(
+            atan2(f32::INFINITY, f32::INFINITY),
+            f32::INFINITY.atan2(f32::INFINITY)
+        );
+    }
+
+    #[test]
+    fn the_radial_table_gives_the_bins_of_the_edge_search() {
+        let odd = PolarGrid {
+            radii_m: vec![0.0, 0.3, 0.31, 2.0, 2.0001, 7.5, 80.0],
+            azimuth_bins: 8,
+        };
+        let dense = PolarGrid {
+            radii_m: (0..10_000).map(|i| 1.0 + 0.001 * i as f64).collect(),
+            azimuth_bins: 8,
+        };
+        for g in [PolarGrid::default(), odd, dense] {
+            let idx = RadialIndex::new(&g);
+            let mut rs: Vec<f32> = (0..200_000).map(|i| i as f32 * 0.000_45 - 1.0).collect();
+            // Every edge, and the floats just beside it.
+            for &e in &g.radii_m {
+                let e = e as f32;
+                rs.extend([e, e.next_down(), e.next_up()]);
+            }
+            rs.extend([f32::INFINITY, f32::NEG_INFINITY, -0.0]);
+            for r in rs {
+                assert_eq!(idx.of(r), g.radial_of(r), "r = {r}");
+            }
+            assert_eq!((idx.of(f32::NAN), g.radial_of(f32::NAN)), (None, None));
+        }
     }
 }

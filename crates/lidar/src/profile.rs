@@ -166,26 +166,80 @@ impl RoadModel {
     /// (or beyond the grid, clamped) of segment `seg`.
     fn interpolate(&self, seg: usize, k: usize, r: f32) -> f32 {
         let nr = self.grid.n_radial();
-        let h = &self.height[seg * nr..(seg + 1) * nr];
-        let r = f64::from(r);
-        let e = &self.grid.radii_m;
-        let c = |n: usize| 0.5 * (e[n] + e[n + 1]);
-        if r <= c(0) {
-            return h[0];
+        let piece = Piece::between(&self.grid, &self.height[seg * nr..(seg + 1) * nr], k, r);
+        piece.at(r)
+    }
+
+    /// The profile as straight pieces between sector centres, for evaluating it at many
+    /// points ([`ProfilePieces::at`] gives what [`RoadModel::height_in`] gives).
+    pub fn pieces(&self) -> ProfilePieces {
+        let nr = self.grid.n_radial();
+        let mut pieces = Vec::with_capacity(self.grid.azimuth_bins * (nr + 1));
+        for seg in 0..self.grid.azimuth_bins {
+            let h = &self.height[seg * nr..(seg + 1) * nr];
+            pieces.extend((0..=nr).map(|j| Piece::interval(&self.grid, h, j)));
         }
-        if r >= c(nr - 1) {
-            return h[nr - 1];
+        let centre = (0..nr).map(|n| self.grid.centre(n)).collect();
+        ProfilePieces { nr, centre, pieces }
+    }
+}
+
+/// One straight piece of a segment's profile: `h0 + slope · (r − r0)`, metres.
+#[derive(Debug, Clone, Copy)]
+struct Piece {
+    r0: f32,
+    h0: f32,
+    slope: f32,
+}
+
+impl Piece {
+    /// Interval `j` of a segment with heights `h` at the sector centres: 0 is before the first
+    /// centre and `nr` after the last (both flat), `j` in between runs from centre `j − 1` to
+    /// centre `j`.
+    fn interval(grid: &PolarGrid, h: &[f32], j: usize) -> Piece {
+        let nr = h.len();
+        if j == 0 || j >= nr {
+            let v = if j == 0 { h[0] } else { h[nr - 1] };
+            return Piece {
+                r0: 0.0,
+                h0: v,
+                slope: 0.0,
+            };
         }
-        let (a, b) = if r >= c(k) {
-            (k, (k + 1).min(nr - 1))
-        } else {
-            (k - 1, k)
-        };
-        if a == b {
-            return h[a];
+        let (c0, c1) = (grid.centre(j - 1), grid.centre(j));
+        Piece {
+            r0: c0 as f32,
+            h0: h[j - 1],
+            slope: ((f64::from(h[j]) - f64::from(h[j - 1])) / (c1 - c0)) as f32,
         }
-        let t = ((r - c(a)) / (c(b) - c(a))) as f32;
-        h[a] + t * (h[b] - h[a])
+    }
+
+    /// The piece holding range `r` of radial bin `k`.
+    fn between(grid: &PolarGrid, h: &[f32], k: usize, r: f32) -> Piece {
+        Piece::interval(grid, h, k + usize::from(f64::from(r) >= grid.centre(k)))
+    }
+
+    fn at(self, r: f32) -> f32 {
+        self.h0 + self.slope * (r - self.r0)
+    }
+}
+
+/// A road model's profile pieces, built once ([`RoadModel::pieces`]) to evaluate the road
+/// height under many points.
+#[derive(Debug, Clone)]
+pub struct ProfilePieces {
+    nr: usize,
+    centre: Vec<f64>,
+    pieces: Vec<Piece>,
+}
+
+impl ProfilePieces {
+    /// Road height at range `r` (metres) of a point in `sector` (`segment * n_radial +
+    /// radial`), as [`RoadModel::height_in`].
+    pub fn at(&self, sector: usize, r: f32) -> f32 {
+        let (seg, k) = (sector / self.nr, sector % self.nr);
+        let j = k + usize::from(f64::from(r) >= self.centre[k]);
+        self.pieces[seg * (self.nr + 1) + j].at(r)
     }
 }
 
@@ -461,18 +515,19 @@ fn lift(points: &[Point], part: &Partition, p: &ProfileParams, height: &mut [f32
     let nr = p.grid.n_radial();
     let na = p.grid.azimuth_bins;
     let mut hist = vec![0u32; na * BINS];
-    let tmp = RoadModel {
+    let pieces = RoadModel {
         grid: p.grid.clone(),
         height: height.to_vec(),
         reliable: Vec::new(),
-    };
+    }
+    .pieces();
     for (i, q) in points.iter().enumerate() {
         let s = part.sector[i];
         if s == OUTSIDE {
             continue;
         }
         let seg = s as usize / nr;
-        let e = q.z - tmp.height_in(s as usize, part.range[i]);
+        let e = q.z - pieces.at(s as usize, part.range[i]);
         let b = ((e - LO) / STEP).floor();
         if b >= 0.0 && (b as usize) < BINS {
             hist[seg * BINS + b as usize] += 1;
@@ -505,6 +560,7 @@ pub fn default_fit(p: &ProfileParams) -> Result<Box<dyn GroundFit>> {
 
 /// Height of every point above the road model, metres.
 pub fn height_above(points: &[Point], part: &Partition, model: &RoadModel) -> Vec<f32> {
+    let pieces = model.pieces();
     points
         .par_iter()
         .with_min_len(4096)
@@ -514,7 +570,7 @@ pub fn height_above(points: &[Point], part: &Partition, model: &RoadModel) -> Ve
             let h = if s == OUTSIDE {
                 model.height_at(model.grid.segment_of(az), r)
             } else {
-                model.height_in(s as usize, r)
+                pieces.at(s as usize, r)
             };
             pt.z - h
         })
@@ -544,5 +600,49 @@ mod tests {
         assert!(p.check().is_ok());
         p.grid.radii_m = vec![5.0, 3.0];
         assert!(p.check().is_err());
+    }
+
+    #[test]
+    fn the_profile_is_linear_between_sector_centres_and_flat_beyond() {
+        let grid = PolarGrid::default();
+        let nr = grid.n_radial();
+        let height: Vec<f32> = (0..grid.n_sectors())
+            .map(|i| -1.73 + 0.01 * ((i * 37) % 11) as f32 - 0.002 * (i % nr) as f32)
+            .collect();
+        let m = RoadModel {
+            grid: grid.clone(),
+            height,
+            reliable: Vec::new(),
+        };
+        let pieces = m.pieces();
+        let seg = 17;
+        let h = |n: usize| m.height[seg * nr + n];
+        for k in 0..nr {
+            let (e0, e1) = (grid.radii_m[k], grid.radii_m[k + 1]);
+            for t in 0..=20 {
+                let r = (e0 + (e1 - e0) * t as f64 / 20.0).min(e1 - 1e-4) as f32;
+                let got = m.height_in(seg * nr + k, r);
+                assert_eq!(got, pieces.at(seg * nr + k, r), "sector {k} r {r}");
+                assert_eq!(got, m.height_at(seg, r), "sector {k} r {r}");
+                // Between the two centres around r, on their straight line.
+                let c = |n: usize| grid.centre(n);
+                let want = if f64::from(r) <= c(0) {
+                    h(0)
+                } else if f64::from(r) >= c(nr - 1) {
+                    h(nr - 1)
+                } else {
+                    let a = (0..nr - 1).rfind(|&n| c(n) <= f64::from(r)).unwrap_or(0);
+                    let u = (f64::from(r) - c(a)) / (c(a + 1) - c(a));
+                    (f64::from(h(a)) + u * (f64::from(h(a + 1)) - f64::from(h(a)))) as f32
+                };
+                assert!(
+                    (got - want).abs() < 1e-5,
+                    "sector {k} r {r}: {got} against {want}"
+                );
+            }
+        }
+        // Beyond the grid the last centre's height holds.
+        assert_eq!(m.height_at(seg, 500.0), h(nr - 1));
+        assert_eq!(m.height_at(seg, 0.5), h(0));
     }
 }

@@ -130,7 +130,7 @@ fn ring_elevations(points: &[Point]) -> Vec<(usize, f64)> {
         .unwrap_or(0);
     let mut by: Vec<Vec<f32>> = vec![Vec::new(); n];
     for p in points.iter().filter(|p| p.ring != NO_RING) {
-        by[p.ring as usize].push(p.z.atan2((p.x * p.x + p.y * p.y).sqrt()).to_degrees());
+        by[p.ring as usize].push(crate::cloud::rings::elevation_deg(p));
     }
     by.into_iter()
         .enumerate()

@@ -5,6 +5,7 @@ use std::path::Path;
 
 use super::Point;
 use crate::error::{Error, Result};
+use crate::polar::atan2;
 
 /// Elevation angles of the lasers (degrees above horizontal), used to recover ring indices.
 #[derive(Debug, Clone, PartialEq)]
@@ -98,8 +99,9 @@ impl LaserTable {
     }
 }
 
-fn elevation_deg(p: &Point) -> f32 {
-    p.z.atan2((p.x * p.x + p.y * p.y).sqrt()).to_degrees()
+/// Elevation of a point above the sensor's horizontal plane, degrees.
+pub fn elevation_deg(p: &Point) -> f32 {
+    atan2(p.z, (p.x * p.x + p.y * p.y).sqrt()).to_degrees()
 }
 
 /// Recover rings from the file order of a scan stored one laser after another, each laser one
@@ -118,10 +120,10 @@ pub fn rings_from_order(points: &mut [Point]) -> Option<usize> {
     // Cumulative forward azimuth; a step back (noise, or the next laser starting a little
     // behind the end of the last) counts as no rotation.
     let mut cum = Vec::with_capacity(n);
-    let mut prev = points[0].y.atan2(points[0].x);
+    let mut prev = atan2(points[0].y, points[0].x);
     let mut u = 0f64;
     for p in points.iter() {
-        let a = p.y.atan2(p.x);
+        let a = atan2(p.y, p.x);
         let d = (a - prev).rem_euclid(TAU);
         if d < PI {
             u += d as f64;
