@@ -610,6 +610,20 @@ impl GpFit {
         (mean, var)
     }
 
+    /// Posterior mean at each test point: the first half of [`GpFit::predict`], bit for bit,
+    /// without the triangular solves its variance needs (O(n) a point instead of O(n²)).
+    pub fn predict_mean(&self, xs: &[f64]) -> Vec<f64> {
+        xs.iter()
+            .map(|&x| {
+                self.x
+                    .iter()
+                    .zip(&self.alpha)
+                    .map(|(&xj, a)| self.theta.k(x, xj) * a)
+                    .sum()
+            })
+            .collect()
+    }
+
     /// Posterior mean and predictive variance Var\[y*\] = Var\[f(x*)\] + σn² (what scikit-learn's
     /// `predict(return_std=True)` squares, and what the iGPR tests use).
     pub fn predict_noisy(&self, xs: &[f64]) -> (Vec<f64>, Vec<f64>) {

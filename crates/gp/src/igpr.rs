@@ -318,6 +318,16 @@ impl IgprFit {
         (m, v)
     }
 
+    /// Posterior mean (prior mean included) at each abscissa: the first half of
+    /// [`IgprFit::predict`], bit for bit, without computing the variance.
+    pub fn predict_mean(&self, xs: &[f64]) -> Vec<f64> {
+        let mut m = self.gp.predict_mean(xs);
+        for (mi, &x) in m.iter_mut().zip(xs) {
+            *mi += self.prior(x);
+        }
+        m
+    }
+
     /// Mean and predictive variance Var\[f\] + σn² at one abscissa; `scratch` avoids allocation.
     pub fn predict_one(&self, x: f64, scratch: &mut Vec<f64>) -> (f64, f64) {
         let (m, v) = self.gp.predict_one(x, scratch);
@@ -693,6 +703,33 @@ mod tests {
         assert!(fit.converged);
         for i in [5, 6, 21, 33] {
             assert!(!fit.inliers[i], "spike {i} is an outlier");
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn the_mean_alone_is_predicts_mean_bit_for_bit() -> Result<()> {
+        // Both of predict's paths: per point (n ≤ 64 or few queries) and the blocked solve.
+        for (n, queries) in [(40, 30), (40, 3), (150, 200)] {
+            let (x, mut y) = ground(n);
+            y[7] += 0.3;
+            for learn in [false, true] {
+                let p = IgprParams::default().ssv_resolution(0.25);
+                let p = if learn {
+                    p
+                } else {
+                    p.fixed_theta(Theta::new(0.05, 1.0, 0.01))
+                };
+                let fit = p.check()?.fit(&x, &y)?;
+                let xs: Vec<f64> = (0..queries).map(|i| -1.0 + 0.11 * i as f64).collect();
+                let (m, _) = fit.predict(&xs);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(
+                    bits(&fit.predict_mean(&xs)),
+                    bits(&m),
+                    "n {n}, {queries} queries"
+                );
+            }
         }
         Ok(())
     }

@@ -100,7 +100,7 @@ impl GroundFit for Igpr {
         out: &mut [f64],
     ) -> Option<Vec<bool>> {
         let fit = self.params.fit_with_initial(r, z, init).ok()?;
-        let (m, _) = fit.predict(query);
+        let m = fit.predict_mean(query);
         out.iter_mut().zip(m).for_each(|(o, v)| *o = v);
         Some(fit.inliers)
     }

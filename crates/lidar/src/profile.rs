@@ -480,22 +480,32 @@ pub fn fit_road(
             height[s * nr..(s + 1) * nr].copy_from_slice(h);
         }
     }
+    let mut donors = Vec::new();
     for s in (0..na).filter(|&s| !reliable[s]) {
         let flat = z_cp[s] as f32;
-        for n in 0..nr {
-            let (mut sum, mut cnt) = (0f32, 0usize);
-            for d in 1..=p.fill_max_segments.min(na / 2) {
-                for t in [(s + d) % na, (s + na - d) % na] {
-                    if reliable[t] {
-                        sum += height[t * nr + n];
-                        cnt += 1;
-                    }
-                }
-                if cnt >= p.fill_min_neighbours {
-                    break;
+        // The reliable neighbours, nearest first, until enough are found (the same for every
+        // radial bin).
+        donors.clear();
+        for d in 1..=p.fill_max_segments.min(na / 2) {
+            for t in [(s + d) % na, (s + na - d) % na] {
+                if reliable[t] {
+                    donors.push(t);
                 }
             }
-            height[s * nr + n] = if cnt > 0 { sum / cnt as f32 } else { flat };
+            if donors.len() >= p.fill_min_neighbours {
+                break;
+            }
+        }
+        for n in 0..nr {
+            let mut sum = 0f32;
+            for &t in &donors {
+                sum += height[t * nr + n];
+            }
+            height[s * nr + n] = if donors.is_empty() {
+                flat
+            } else {
+                sum / donors.len() as f32
+            };
         }
     }
     lift(points, part, p, &mut height);
