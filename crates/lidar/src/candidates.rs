@@ -229,6 +229,7 @@ pub fn select(
     let win = p.road_window_deg.to_radians();
     let mut out = Vec::new();
     let mut keyed: Vec<(f32, u32)> = Vec::new();
+    let mut gaps: Vec<f64> = Vec::new();
     for ring in &mut rings {
         // By azimuth, on (azimuth, index) pairs: a ring in scan order is one or two sorted
         // runs, which the stable sort merges in linear time (ties keep the file's order).
@@ -244,22 +245,26 @@ pub fn select(
         }
         // Start after the widest gap so no cluster straddles the ±π seam.
         let m = obs.len();
-        let gap_after = |j: usize| {
+        // The azimuth gap after each obstacle point to the next one (the last to the first).
+        gaps.clear();
+        gaps.extend((0..m).map(|j| {
+            let next = if j + 1 == m { 0 } else { j + 1 };
             ang(
                 part.azimuth[ring[obs[j]] as usize],
-                part.azimuth[ring[obs[(j + 1) % m]] as usize],
+                part.azimuth[ring[obs[next]] as usize],
             )
-        };
+        }));
         let widest = (0..m)
-            .max_by(|&a, &b| gap_after(a).total_cmp(&gap_after(b)))
+            .max_by(|&a, &b| gaps[a].total_cmp(&gaps[b]))
             .unwrap_or(0);
         let mut clusters: Vec<(usize, usize, usize)> = Vec::new(); // (first pos, last pos, size)
-        let start = (widest + 1) % m;
+        let wrap = |j: usize| if j >= m { j - m } else { j };
+        let start = wrap(widest + 1);
         let mut cur = (obs[start], obs[start], 1usize);
         for t in 1..m {
-            let j = (start + t) % m;
-            let prev = (start + t - 1) % m;
-            if gap_after(prev) <= gap {
+            let j = wrap(start + t);
+            let prev = wrap(start + t - 1);
+            if gaps[prev] <= gap {
                 cur.1 = obs[j];
                 cur.2 += 1;
             } else {

@@ -80,7 +80,10 @@ struct RealTiming {
     name: String,
     points: usize,
     sensor: &'static str,
+    /// Median, fastest and slowest run, milliseconds.
     ms: f64,
+    min_ms: f64,
+    max_ms: f64,
 }
 
 fn measure_real(a: &Args, dir: &std::path::Path) -> anyhow::Result<Vec<RealTiming>> {
@@ -125,6 +128,8 @@ fn measure_real(a: &Args, dir: &std::path::Path) -> anyhow::Result<Vec<RealTimin
             points: c.points.len(),
             sensor: kind.map_or("unknown", SensorKind::name),
             ms: t[t.len() / 2],
+            min_ms: t[0],
+            max_ms: t[t.len() - 1],
         });
     }
     Ok(out)
@@ -135,7 +140,7 @@ pub(crate) fn run(a: Args) -> anyhow::Result<()> {
     if let Some(dir) = &a.data {
         let r = measure_real(&a, dir)?;
         outln!(
-            "lidar detect on {} scans of {}: median of {} runs each, {} thread(s), {} build",
+            "lidar detect on {} scans of {}: median (fastest–slowest) of {} runs each, {} thread(s), {} build",
             r.len(),
             dir.display(),
             a.reps.max(1),
@@ -144,11 +149,13 @@ pub(crate) fn run(a: Args) -> anyhow::Result<()> {
         )?;
         for t in &r {
             outln!(
-                "{:<52} {:>7} points {:<8} {:7.1} ms",
+                "{:<52} {:>7} points {:<8} {:7.1} ms ({:.1}–{:.1})",
                 t.name,
                 t.points,
                 t.sensor,
-                t.ms
+                t.ms,
+                t.min_ms,
+                t.max_ms
             )?;
         }
         let worst = r.iter().map(|t| t.ms).fold(0.0, f64::max);
