@@ -4,6 +4,13 @@
 //! passes the distance filter (it is no farther than the first obstacles of its segment, so
 //! returns from behind sidewalks and buildings are dropped) and no point higher than a barrier
 //! stands beside it (the foot of a car, pedestrian, pole or wall).
+//!
+//! A second test along the same ring finds the curbs that the labels miss where the road model
+//! is a few centimetres off (a sidewalk beside the vehicle that the profile follows, a cambered
+//! road): a *ring step*, where the points on one side lie on the road and those from this point
+//! on stand a curb higher, both sides flat. It compares heights above the model across a few
+//! centimetres of ring, so an error of the model common to both sides cancels, and a surface
+//! that only drifts across the obstacle threshold is no step.
 use crate::cloud::{NO_RING, Point};
 use crate::polar::{OUTSIDE, Partition, PolarGrid};
 
@@ -24,6 +31,11 @@ use crate::polar::{OUTSIDE, Partition, PolarGrid};
 /// | `free_max_height_m` | 2.0 | obstacles higher than this (canopies) do not block |
 /// | `tall_height_m` | 1.2 | drop a boundary beside a point this high (cars, people, poles, walls; 0 = off) |
 /// | `tall_radius_m` | 0.5 | … within one cell of this size |
+/// | `ring_step_m` | 0.05 | ring step: the raised side at least this above the road side (0 = off) |
+/// | `ring_step_points` | 3 | … points on each side, whose median heights are compared |
+/// | `ring_step_face_points` | 2 | … at most this many points (on the curb face) between the sides |
+/// | `ring_step_flat_m` | 0.05 | … each side flat within this (a curb top, not a slope or a wall) |
+/// | `ring_step_road_tol_m` | 0.10 | … the road side within this of the road model |
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CandidateParams {
@@ -54,6 +66,17 @@ pub struct CandidateParams {
     pub tall_height_m: f64,
     /// … within one cell of this size around it, metres.
     pub tall_radius_m: f64,
+    /// Ring step: the median height of the raised side above that of the road side, at least,
+    /// metres (0 = no ring-step test).
+    pub ring_step_m: f64,
+    /// Points on each side of a ring step.
+    pub ring_step_points: usize,
+    /// Points allowed between the two sides (returns from the curb face), at most.
+    pub ring_step_face_points: usize,
+    /// Each side's heights lie within this of each other, metres.
+    pub ring_step_flat_m: f64,
+    /// The road side's median height lies within this of the road model, metres.
+    pub ring_step_road_tol_m: f64,
 }
 
 impl Default for CandidateParams {
@@ -72,6 +95,11 @@ impl Default for CandidateParams {
             free_max_height_m: 2.0,
             tall_height_m: 1.2,
             tall_radius_m: 0.5,
+            ring_step_m: 0.05,
+            ring_step_points: 3,
+            ring_step_face_points: 2,
+            ring_step_flat_m: 0.05,
+            ring_step_road_tol_m: 0.10,
         }
     }
 }
@@ -202,6 +230,145 @@ fn ang(a: f32, b: f32) -> f64 {
     d.min(std::f64::consts::TAU - d)
 }
 
+/// A ring step's sides reach at most this far from the point tested (horizontally), metres.
+const STEP_REACH_M: f32 = 0.8;
+
+/// One ring sorted by azimuth (`ring`: indices into the scan), with what a ring-step side needs
+/// to know of its points.
+struct RingView<'a> {
+    ring: &'a [u32],
+    points: &'a [Point],
+    part: &'a Partition,
+    /// Azimuth window, radians.
+    win: f64,
+}
+
+impl RingView<'_> {
+    /// The `k` points after position `pos` in direction `dir`, skipping the first `skip`, all
+    /// within `win` of azimuth and [`STEP_REACH_M`] of the point at `pos`, into `out`; false
+    /// when the ring does not have them there.
+    fn side(&self, pos: usize, dir: isize, skip: usize, k: usize, out: &mut Vec<usize>) -> bool {
+        out.clear();
+        let n = self.ring.len() as isize;
+        let i0 = self.ring[pos] as usize;
+        let o = &self.points[i0];
+        for j in 1..=(skip + k) as isize {
+            let i = self.ring[(pos as isize + dir * j).rem_euclid(n) as usize] as usize;
+            let q = &self.points[i];
+            if i == i0 || ang(self.part.azimuth[i], self.part.azimuth[i0]) > self.win {
+                return false;
+            }
+            if (q.x - o.x).hypot(q.y - o.y) > STEP_REACH_M {
+                return false;
+            }
+            if j as usize > skip {
+                out.push(i);
+            }
+        }
+        true
+    }
+}
+
+/// Median and spread (largest minus smallest) of the heights of `idx`, metres.
+fn median_spread(height: &[f32], idx: &[usize], buf: &mut Vec<f32>) -> (f64, f64) {
+    buf.clear();
+    buf.extend(idx.iter().map(|&i| height[i]));
+    buf.sort_by(f32::total_cmp);
+    let (lo, hi) = (buf[0], buf[buf.len() - 1]);
+    (f64::from(buf[buf.len() / 2]), f64::from(hi - lo))
+}
+
+/// The ring steps of one ring (positions in `ring`): the raised side is the point at the
+/// position and the `ring_step_points − 1` after it, the road side `step_points` points the other
+/// way after at most `ring_step_face_points` face points; of consecutive positions that pass, the
+/// one with the largest step.
+fn ring_steps(
+    ring: &[u32],
+    points: &[Point],
+    part: &Partition,
+    height: &[f32],
+    p: &CandidateParams,
+    win: f64,
+) -> Vec<usize> {
+    let k = p.ring_step_points.max(1);
+    let n = ring.len();
+    let mut found = Vec::new();
+    if p.ring_step_m <= 0.0 || n < 2 * k + 1 {
+        return found;
+    }
+    let view = RingView {
+        ring,
+        points,
+        part,
+        win,
+    };
+    let (mut road, mut top, mut buf) = (Vec::new(), Vec::with_capacity(k), Vec::new());
+    // Of the positions in a row that pass, the largest step, and of equal ones the fewest face
+    // points skipped (the edge itself, not a point on the top before it).
+    let better = |a: (f64, usize), b: (f64, usize)| a.0 > b.0 || (a.0 == b.0 && a.1 < b.1);
+    let mut best: Option<(usize, (f64, usize))> = None;
+    // Heights by ring position, for a quick necessary test before the windows are gathered: the
+    // highest of the raised side less the lowest of any road side reaches the step.
+    let hr: Vec<f32> = ring.iter().map(|&i| height[i as usize]).collect();
+    let at = |pos: usize, d: isize| hr[(pos as isize + d).rem_euclid(n as isize) as usize];
+    let reach = (k + p.ring_step_face_points) as isize;
+    for (pos, &i) in ring.iter().enumerate() {
+        let i = i as usize;
+        let mut step: Option<(f64, usize)> = None;
+        let may_step = |dir: isize| {
+            let top = (0..k as isize)
+                .map(|j| at(pos, -dir * j))
+                .fold(f32::MIN, f32::max);
+            let low = (1..=reach)
+                .map(|j| at(pos, dir * j))
+                .fold(f32::MAX, f32::min);
+            f64::from(top) - f64::from(low) >= p.ring_step_m
+        };
+        if f64::from(height[i]) <= p.max_height_m && (may_step(-1) || may_step(1)) {
+            for dir in [-1isize, 1] {
+                if !may_step(dir) {
+                    continue;
+                }
+                if !view.side(pos, -dir, 0, k - 1, &mut top) {
+                    continue;
+                }
+                top.push(i);
+                let (h_top, s_top) = median_spread(height, &top, &mut buf);
+                for skip in 0..=p.ring_step_face_points {
+                    if !view.side(pos, dir, skip, k, &mut road) {
+                        break;
+                    }
+                    let (h_road, s_road) = median_spread(height, &road, &mut buf);
+                    let d = h_top - h_road;
+                    if d >= p.ring_step_m
+                        && h_road.abs() <= p.ring_step_road_tol_m
+                        && s_top <= p.ring_step_flat_m
+                        && s_road <= p.ring_step_flat_m
+                    {
+                        let c = (d, skip);
+                        if step.is_none_or(|b| better(c, b)) {
+                            step = Some(c);
+                        }
+                    }
+                }
+            }
+        }
+        match (step, best) {
+            (Some(d), Some((_, b))) if better(d, b) => best = Some((pos, d)),
+            (Some(d), None) => best = Some((pos, d)),
+            (None, Some((b, _))) => {
+                found.push(b);
+                best = None;
+            }
+            _ => {}
+        }
+    }
+    if let Some((b, _)) = best {
+        found.push(b);
+    }
+    found
+}
+
 /// Select curb points from a labelled scan (`height` above road and `obstacle` flag per point).
 pub fn select(
     points: &[Point],
@@ -225,7 +392,6 @@ pub fn select(
         }
     }
     let tall = TallMap::new(points, height, p);
-    let gap = p.cluster_gap_deg.to_radians();
     let win = p.road_window_deg.to_radians();
     let mut out = Vec::new();
     let mut keyed: Vec<(f32, u32)> = Vec::new();
@@ -238,88 +404,222 @@ pub fn select(
         keyed.sort_by(|a, b| a.0.total_cmp(&b.0));
         ring.clear();
         ring.extend(keyed.iter().map(|k| k.1));
-        let n = ring.len();
-        let obs: Vec<usize> = (0..n).filter(|&k| obstacle[ring[k] as usize]).collect();
-        if obs.is_empty() || obs.len() == n {
-            continue;
-        }
-        // Start after the widest gap so no cluster straddles the ±π seam.
-        let m = obs.len();
-        // The azimuth gap after each obstacle point to the next one (the last to the first).
-        gaps.clear();
-        gaps.extend((0..m).map(|j| {
-            let next = if j + 1 == m { 0 } else { j + 1 };
-            ang(
-                part.azimuth[ring[obs[j]] as usize],
-                part.azimuth[ring[obs[next]] as usize],
-            )
-        }));
-        let widest = (0..m)
-            .max_by(|&a, &b| gaps[a].total_cmp(&gaps[b]))
-            .unwrap_or(0);
-        let mut clusters: Vec<(usize, usize, usize)> = Vec::new(); // (first pos, last pos, size)
-        let wrap = |j: usize| if j >= m { j - m } else { j };
-        let start = wrap(widest + 1);
-        let mut cur = (obs[start], obs[start], 1usize);
-        for t in 1..m {
-            let j = wrap(start + t);
-            let prev = wrap(start + t - 1);
-            if gaps[prev] <= gap {
-                cur.1 = obs[j];
-                cur.2 += 1;
-            } else {
-                clusters.push(cur);
-                cur = (obs[j], obs[j], 1);
+        let mut picked = label_boundaries(ring, points, part, height, obstacle, p, &mut gaps);
+        let labelled = picked.len();
+        for pos in ring_steps(ring, points, part, height, p, win) {
+            if !picked[..labelled].contains(&pos) {
+                picked.push(pos);
             }
         }
-        clusters.push(cur);
-        // Enough road points on the other side, and the boundary stands above them: a curb is a
-        // height step along the ring, not a change of label on an unchanged surface.
-        let road_beside = |pos: usize, dir: isize| -> bool {
-            let i0 = ring[pos] as usize;
-            let a0 = part.azimuth[i0];
-            let mut k = pos as isize;
-            let mut zmax = f32::NEG_INFINITY;
-            for _ in 0..p.min_road_points {
-                k = (k + dir).rem_euclid(n as isize);
-                let i = ring[k as usize] as usize;
-                if obstacle[i] || ang(part.azimuth[i], a0) > win {
-                    return false;
-                }
-                zmax = zmax.max(points[i].z);
-            }
-            (points[i0].z - zmax) as f64 >= p.min_step_m
-        };
-        for &(first, last, size) in &clusters {
-            if size < p.min_cluster_points {
+        for pos in picked {
+            let i = ring[pos] as usize;
+            let b = free_bin(grid, part.azimuth[i]);
+            let r = part.range[i];
+            if r > free[b] + (p.distance_margin_m + p.distance_margin_per_m * r as f64) as f32 {
                 continue;
             }
-            for (pos, dir) in [(first, -1isize), (last, 1)] {
-                let i = ring[pos] as usize;
-                let h = height[i] as f64;
-                if h > p.max_height_m || !road_beside(pos, dir) {
-                    continue;
-                }
-                let b = free_bin(grid, part.azimuth[i]);
-                let r = part.range[i];
-                if r > free[b] + (p.distance_margin_m + p.distance_margin_per_m * r as f64) as f32 {
-                    continue;
-                }
-                let q = &points[i];
-                if tall.near(q.x, q.y) {
-                    continue;
-                }
-                out.push(CurbPoint {
-                    index: i,
-                    x: q.x,
-                    y: q.y,
-                    z: q.z,
-                    ring: q.ring,
-                    range_m: part.range[i],
-                    height_above_road_m: height[i],
-                });
+            let q = &points[i];
+            if tall.near(q.x, q.y) {
+                continue;
             }
+            out.push(CurbPoint {
+                index: i,
+                x: q.x,
+                y: q.y,
+                z: q.z,
+                ring: q.ring,
+                range_m: part.range[i],
+                height_above_road_m: height[i],
+            });
         }
     }
     out
+}
+
+/// The label test on one ring (`ring`: indices into the scan, by azimuth): positions of the
+/// boundary points of obstacle clusters that stand within h_thr above the road with enough
+/// road points beside them, before the distance and tall filters. `gaps` is scratch.
+fn label_boundaries(
+    ring: &[u32],
+    points: &[Point],
+    part: &Partition,
+    height: &[f32],
+    obstacle: &[bool],
+    p: &CandidateParams,
+    gaps: &mut Vec<f64>,
+) -> Vec<usize> {
+    let gap = p.cluster_gap_deg.to_radians();
+    let win = p.road_window_deg.to_radians();
+    let n = ring.len();
+    let mut picked = Vec::new();
+    let obs: Vec<usize> = (0..n).filter(|&k| obstacle[ring[k] as usize]).collect();
+    if obs.is_empty() || obs.len() == n {
+        return picked;
+    }
+    // Start after the widest gap so no cluster straddles the ±π seam.
+    let m = obs.len();
+    // The azimuth gap after each obstacle point to the next one (the last to the first).
+    gaps.clear();
+    gaps.extend((0..m).map(|j| {
+        let next = if j + 1 == m { 0 } else { j + 1 };
+        ang(
+            part.azimuth[ring[obs[j]] as usize],
+            part.azimuth[ring[obs[next]] as usize],
+        )
+    }));
+    let widest = (0..m)
+        .max_by(|&a, &b| gaps[a].total_cmp(&gaps[b]))
+        .unwrap_or(0);
+    let mut clusters: Vec<(usize, usize, usize)> = Vec::new(); // (first pos, last pos, size)
+    let wrap = |j: usize| if j >= m { j - m } else { j };
+    let start = wrap(widest + 1);
+    let mut cur = (obs[start], obs[start], 1usize);
+    for t in 1..m {
+        let j = wrap(start + t);
+        let prev = wrap(start + t - 1);
+        if gaps[prev] <= gap {
+            cur.1 = obs[j];
+            cur.2 += 1;
+        } else {
+            clusters.push(cur);
+            cur = (obs[j], obs[j], 1);
+        }
+    }
+    clusters.push(cur);
+    // Enough road points on the other side, and the boundary stands above them: a curb is a
+    // height step along the ring, not a change of label on an unchanged surface.
+    let road_beside = |pos: usize, dir: isize| -> bool {
+        let i0 = ring[pos] as usize;
+        let a0 = part.azimuth[i0];
+        let mut k = pos as isize;
+        let mut zmax = f32::NEG_INFINITY;
+        for _ in 0..p.min_road_points {
+            k = (k + dir).rem_euclid(n as isize);
+            let i = ring[k as usize] as usize;
+            if obstacle[i] || ang(part.azimuth[i], a0) > win {
+                return false;
+            }
+            zmax = zmax.max(points[i].z);
+        }
+        (points[i0].z - zmax) as f64 >= p.min_step_m
+    };
+    for &(first, last, size) in &clusters {
+        if size < p.min_cluster_points {
+            continue;
+        }
+        for (pos, dir) in [(first, -1isize), (last, 1)] {
+            let h = height[ring[pos] as usize] as f64;
+            if h <= p.max_height_m && road_beside(pos, dir) {
+                picked.push(pos);
+            }
+        }
+    }
+    picked
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One ring of `n` returns 5 m around the sensor (x forward, y left), at heights `z(az)`.
+    fn ring_of(n: usize, z: impl Fn(f64) -> f64) -> Vec<Point> {
+        (0..n)
+            .map(|k| {
+                let az =
+                    -std::f64::consts::PI + (k as f64 + 0.5) * std::f64::consts::TAU / n as f64;
+                Point {
+                    x: (5.0 * az.cos()) as f32,
+                    y: (5.0 * az.sin()) as f32,
+                    z: z(az) as f32,
+                    intensity: 0.0,
+                    ring: 0,
+                }
+            })
+            .collect()
+    }
+
+    fn steps_of(points: &[Point], model: f32, p: &CandidateParams) -> (Vec<usize>, Vec<CurbPoint>) {
+        let grid = PolarGrid::default();
+        let part = Partition::new(&grid, points);
+        let height: Vec<f32> = points.iter().map(|q| q.z - model).collect();
+        let obstacle: Vec<bool> = height.iter().map(|&h| h > 0.035).collect();
+        let ring: Vec<u32> = (0..points.len() as u32).collect();
+        let win = p.road_window_deg.to_radians();
+        let steps = ring_steps(&ring, points, &part, &height, p, win);
+        let idx = steps.iter().map(|&pos| ring[pos] as usize).collect();
+        (idx, select(points, &part, &grid, &height, &obstacle, p))
+    }
+
+    #[test]
+    fn a_ring_step_is_found_where_the_road_model_is_too_high_for_the_labels() {
+        // A 10 cm sidewalk on the left half (azimuth 0..π), the road model 8 cm too high: the
+        // sidewalk is 2 cm above the model, no obstacle, so the label test finds nothing.
+        let n = 2000;
+        let pts = ring_of(n, |az| if az >= 0.0 { -1.63 } else { -1.73 });
+        let p = CandidateParams::default();
+        let (steps, curbs) = steps_of(&pts, -1.65, &p);
+        // Both edges of the sidewalk, each at its first raised point.
+        let at_edge = |i: usize| {
+            (pts[i].z + 1.63).abs() < 1e-6 && {
+                let (a, b) = (pts[(i + n - 1) % n].z, pts[(i + 1) % n].z);
+                a.min(b) < -1.7
+            }
+        };
+        assert!(
+            !steps.is_empty() && steps.iter().all(|&i| at_edge(i)),
+            "{steps:?}"
+        );
+        assert!(
+            steps.contains(&(n / 2)) && steps.contains(&(n - 1)),
+            "{steps:?}"
+        );
+        assert_eq!(curbs.len(), steps.len(), "{curbs:?}");
+        // Off, nothing is found.
+        let off = CandidateParams {
+            ring_step_m: 0.0,
+            ..p
+        };
+        let (steps, curbs) = steps_of(&pts, -1.65, &off);
+        assert!(steps.is_empty() && curbs.is_empty(), "{steps:?} {curbs:?}");
+    }
+
+    #[test]
+    fn a_surface_drifting_across_the_obstacle_threshold_is_no_ring_step() {
+        // The ground rises 8 cm over a quarter turn (7.9 m of ring) and falls back over the
+        // next: the labels turn obstacle half way up and their test reports that boundary; the
+        // ring-step test does not.
+        let n = 2000;
+        let quarter = std::f64::consts::FRAC_PI_2;
+        let pts = ring_of(n, |az| {
+            -1.75 + 0.08 * (1.0 - (az.clamp(0.0, 2.0 * quarter) - quarter).abs() / quarter)
+        });
+        let p = CandidateParams::default();
+        let (steps, curbs) = steps_of(&pts, -1.75, &p);
+        assert!(steps.is_empty(), "{steps:?}");
+        assert!(
+            !curbs.is_empty(),
+            "the label test reports the threshold crossing"
+        );
+    }
+
+    #[test]
+    fn a_slope_or_a_wall_beside_the_road_is_no_ring_step() {
+        // From the road straight up a wall (1 cm a point) and a 30 cm-high kerb-less bank: the
+        // raised side is not flat, or too high.
+        let n = 2000;
+        for top in [0.3, 2.0] {
+            let pts = ring_of(n, |az| {
+                if az < 0.0 {
+                    -1.73
+                } else {
+                    -1.73 + (az * 1000.0 * 0.01).min(top)
+                }
+            });
+            let (steps, _) = steps_of(&pts, -1.73, &CandidateParams::default());
+            assert!(
+                steps.iter().all(|&i| f64::from(pts[i].z + 1.73) <= 0.24),
+                "top {top}: {steps:?}"
+            );
+        }
+    }
 }

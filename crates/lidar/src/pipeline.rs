@@ -64,8 +64,11 @@ impl DetectParams {
                 return bad(name, "must be > 0");
             }
         }
-        let non_negative: [(&'static str, f64); 5] = [
+        let non_negative: [(&'static str, f64); 8] = [
             ("candidates.min_step_m", c.min_step_m),
+            ("candidates.ring_step_m", c.ring_step_m),
+            ("candidates.ring_step_flat_m", c.ring_step_flat_m),
+            ("candidates.ring_step_road_tol_m", c.ring_step_road_tol_m),
             ("candidates.distance_margin_m", c.distance_margin_m),
             ("candidates.distance_margin_per_m", c.distance_margin_per_m),
             ("candidates.free_min_height_m", c.free_min_height_m),
@@ -87,6 +90,7 @@ impl DetectParams {
         for (name, v) in [
             ("candidates.min_cluster_points", c.min_cluster_points),
             ("candidates.min_road_points", c.min_road_points),
+            ("candidates.ring_step_points", c.ring_step_points),
         ] {
             if v == 0 {
                 return bad(name, "must be at least 1");
@@ -314,13 +318,15 @@ mod tests {
         for (m, share, prec) in [(Method::Igpr, 0.9, 0.9), (Method::Ransac, 0.7, 0.7)] {
             let d = detect(&f.points, m, &p, &*fit);
             assert!(d.curbs.len() >= 20, "{m:?}: {} curb points", d.curbs.len());
-            // (Nearly) every detection lies on the curb line y = 5 m, on its face or top.
+            // (Nearly) every detection lies on the curb line y = 5 m, on its face or top: up to
+            // the 12 cm top, and (for a ring step's first raised point, low on the face) not
+            // below the road.
             let near: Vec<_> = d.curbs.iter().filter(|c| c.range_m < 40.0).collect();
             let on = near
                 .iter()
                 .filter(|c| {
                     (c.y - 5.0).abs() < 0.3
-                        && c.height_above_road_m as f64 > p.profile.obstacle_height_m
+                        && c.height_above_road_m > -0.02
                         && c.height_above_road_m < 0.14
                 })
                 .count();
