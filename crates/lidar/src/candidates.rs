@@ -307,28 +307,37 @@ fn ring_steps(
     // points skipped (the edge itself, not a point on the top before it).
     let better = |a: (f64, usize), b: (f64, usize)| a.0 > b.0 || (a.0 == b.0 && a.1 < b.1);
     let mut best: Option<(usize, (f64, usize))> = None;
-    // Heights by ring position, for a quick necessary test before the windows are gathered: the
-    // highest of the raised side less the lowest of any road side reaches the step.
-    let hr: Vec<f32> = ring.iter().map(|&i| height[i as usize]).collect();
-    let at = |pos: usize, d: isize| hr[(pos as isize + d).rem_euclid(n as isize) as usize];
-    let reach = (k + p.ring_step_face_points) as isize;
+    // Heights by ring position, for a quick necessary test before the windows are gathered (the
+    // highest of the raised side less the lowest of any road side reaches the step), padded by
+    // `reach` on each end with the other end's heights so the ring wraps without arithmetic.
+    let reach = (k + p.ring_step_face_points).min(n);
+    let hr: Vec<f32> = ring[n - reach..]
+        .iter()
+        .chain(ring)
+        .chain(&ring[..reach])
+        .map(|&i| height[i as usize])
+        .collect();
+    // The highest of every k heights from position j on, the lowest of every `reach`.
+    let top_max: Vec<f32> = hr
+        .windows(k)
+        .map(|w| w.iter().fold(f32::MIN, |a, &b| a.max(b)))
+        .collect();
+    let low_min: Vec<f32> = hr
+        .windows(reach)
+        .map(|w| w.iter().fold(f32::MAX, |a, &b| a.min(b)))
+        .collect();
+    let may_step = |top: f32, low: f32| f64::from(top) - f64::from(low) >= p.ring_step_m;
     for (pos, &i) in ring.iter().enumerate() {
         let i = i as usize;
         let mut step: Option<(f64, usize)> = None;
-        let may_step = |dir: isize| {
-            let top = (0..k as isize)
-                .map(|j| at(pos, -dir * j))
-                .fold(f32::MIN, f32::max);
-            let low = (1..=reach)
-                .map(|j| at(pos, dir * j))
-                .fold(f32::MAX, f32::min);
-            f64::from(top) - f64::from(low) >= p.ring_step_m
-        };
-        if f64::from(height[i]) <= p.max_height_m && (may_step(-1) || may_step(1)) {
-            for dir in [-1isize, 1] {
-                if !may_step(dir) {
-                    continue;
-                }
+        // Road side before the point (dir −1, raised side from it on) or after it (dir 1).
+        let c = pos + reach;
+        let may = [
+            may_step(top_max[c], low_min[c - reach]),
+            may_step(top_max[c + 1 - k], low_min[c + 1]),
+        ];
+        if f64::from(height[i]) <= p.max_height_m && (may[0] || may[1]) {
+            for (dir, _) in [(-1isize, may[0]), (1, may[1])].into_iter().filter(|d| d.1) {
                 if !view.side(pos, -dir, 0, k - 1, &mut top) {
                     continue;
                 }
