@@ -279,8 +279,8 @@ fn median_spread(height: &[f32], idx: &[usize], buf: &mut Vec<f32>) -> (f64, f64
 }
 
 /// The ring steps of one ring (positions in `ring`): the raised side is the point at the
-/// position and the `ring_step_points − 1` after it, the road side `step_points` points the other
-/// way after at most `ring_step_face_points` face points; of consecutive positions that pass, the
+/// position and the `ring_step_points − 1` after it, the road side `ring_step_points` points the
+/// other way after at most `ring_step_face_points` face points; of consecutive positions that pass, the
 /// one with the largest step.
 fn ring_steps(
     ring: &[u32],

@@ -134,6 +134,16 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert_eq!(e, "r.toml:2: key `candidates.max_height_m`: must be > 0");
+        let e = parse_params(
+            Path::new("s.toml"),
+            "[candidates]\nring_step_m = 0.04\nring_step_face_points = 11\n",
+        )
+        .unwrap_err()
+        .to_string();
+        assert_eq!(
+            e,
+            "s.toml:3: key `candidates.ring_step_face_points`: must be at most 10"
+        );
         // A nested table's own check reports the key under its parent, on its line.
         let e = parse_params(
             Path::new("n.toml"),

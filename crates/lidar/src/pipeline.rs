@@ -96,6 +96,14 @@ impl DetectParams {
                 return bad(name, "must be at least 1");
             }
         }
+        for (name, v) in [
+            ("candidates.ring_step_points", c.ring_step_points),
+            ("candidates.ring_step_face_points", c.ring_step_face_points),
+        ] {
+            if v > 10 {
+                return bad(name, "must be at most 10");
+            }
+        }
         let r = &self.ransac;
         if !(r.tolerance_m > 0.0 && r.tolerance_m.is_finite()) {
             return bad("ransac.tolerance_m", "must be > 0");
