@@ -103,6 +103,65 @@ fn bad_scans_exit_2_with_the_reason() {
 }
 
 #[test]
+fn simulate_writes_the_sensor_it_is_given() {
+    // A VLP-16 at 0.9 m: its 16-laser table and 0.2° step, which detect then recognises.
+    let d = tempdir();
+    let s = curbfuse_ok(
+        d.path(),
+        &[
+            "lidar",
+            "simulate",
+            "--out",
+            "v",
+            "--frames",
+            "1",
+            "--scene",
+            "urban",
+            "--sensor",
+            "vlp-16",
+            "--mount-height-m",
+            "0.9",
+        ],
+    );
+    assert!(s.contains("1 synthetic frames"), "{s}");
+    let so = curbfuse_ok(
+        d.path(),
+        &[
+            "lidar",
+            "detect",
+            "--in",
+            "v/velodyne/000000.bin",
+            "--out",
+            "o.csv",
+        ],
+    );
+    assert!(
+        so.contains("16 rings from scan order") && so.contains("sensor vlp-16 (detected)"),
+        "{so}"
+    );
+    let manifest = read_json(&d.path().join("v/scenes.json"));
+    assert_eq!(manifest["mount_height_m"].as_f64(), Some(0.9), "{manifest}");
+    assert_eq!(
+        manifest["azimuth_step_deg"].as_f64(),
+        Some(0.2),
+        "{manifest}"
+    );
+    assert_eq!(manifest["elevation_deg"].as_array().map(Vec::len), Some(16));
+    // What simulate cannot honour is refused, not ignored.
+    for (args, says) in [
+        (vec!["--sensor", "vlp-16", "--lasers", "16"], "--lasers"),
+        (vec!["--params", "p.toml"], "--params"),
+        (vec!["--roll-deg", "2"], "--roll-deg"),
+        (vec!["--mount-height-m", "0"], "--mount-height-m"),
+    ] {
+        let mut a = vec!["lidar", "simulate", "--out", "w", "--frames", "1"];
+        a.extend(args);
+        let e = curbfuse_fails(d.path(), &a, 2);
+        assert!(e.contains(says), "{a:?}: {e}");
+    }
+}
+
+#[test]
 fn csv_with_nan_is_read_and_counted() {
     let d = tempdir();
     let mut s = String::from("x,y,z,intensity\n");

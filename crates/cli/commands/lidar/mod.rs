@@ -1,4 +1,4 @@
-//! `curbfuse lidar`: 3D LiDAR curb detection — `simulate` synthetic HDL-64E-like scans with
+//! `curbfuse lidar`: 3D LiDAR curb detection — `simulate` synthetic scans of any sensor model with
 //! ground truth, `detect` curb points in scans of any spinning sensor, `eval` precision/recall/F
 //! of iGPR and the RANSAC baseline against ground truth, `params` the default parameter file.
 mod detect;
@@ -44,8 +44,7 @@ struct SensorArgs {
     /// recovered from the elevation; default that of --sensor, else HDL-64E.
     #[arg(long, value_name = "FILE")]
     laser_table: Option<PathBuf>,
-    /// Sensor height above the road, metres; estimated from the scan's ground when omitted
-    /// (`simulate`: 1.73).
+    /// Sensor height above the road, metres; estimated from the scan's ground when omitted.
     #[arg(long)]
     mount_height_m: Option<f64>,
     /// Sensor roll, degrees (positive: left side down); estimated when omitted.
@@ -104,13 +103,16 @@ fn lidar_err(e: curb_lidar::Error) -> anyhow::Error {
 fn table(s: &SensorArgs) -> anyhow::Result<LaserTable> {
     match &s.laser_table {
         None => Ok(s.sensor.map_or_else(LaserTable::hdl64e, SensorKind::table)),
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("{}: cannot read", p.display()))
-                .map_err(bad_input)?;
-            LaserTable::parse(p, &text).map_err(lidar_err)
-        }
+        Some(p) => read_table(p),
     }
+}
+
+/// A laser elevation table file.
+fn read_table(p: &Path) -> anyhow::Result<LaserTable> {
+    let text = std::fs::read_to_string(p)
+        .with_context(|| format!("{}: cannot read", p.display()))
+        .map_err(bad_input)?;
+    LaserTable::parse(p, &text).map_err(lidar_err)
 }
 
 /// The detection parameters of the sensor options, checked.

@@ -4,7 +4,9 @@ use std::path::PathBuf;
 use curb_lidar::cloud::LaserTable;
 use curb_lidar::sim::{self, SceneKind, SceneMix, SensorModel};
 
-use super::{SensorArgs, lidar_err, table};
+use curb_lidar::sensor::SensorKind;
+
+use super::{lidar_err, read_table};
 use crate::bad_input;
 use crate::progress::Progress;
 
@@ -30,14 +32,23 @@ pub(super) struct SimArgs {
     /// Scene family; `mixed` alternates urban and highway.
     #[arg(long, value_enum, default_value_t = SceneArg::Mixed)]
     scene: SceneArg,
-    /// Azimuth step, degrees (0.18 ≈ HDL-64E at 10 Hz, ~120k points per scan).
-    #[arg(long, default_value_t = 0.18)]
-    azimuth_step_deg: f64,
-    /// Lasers: 64 uses the HDL-64E table, other counts spread evenly over its +2°…−24.33° span.
-    #[arg(long, default_value_t = 64)]
-    lasers: usize,
-    #[command(flatten)]
-    sensor: SensorArgs,
+    /// Azimuth step, degrees: 0.18 (≈ HDL-64E at 10 Hz, ~120k points per scan), or that of
+    /// --sensor.
+    #[arg(long)]
+    azimuth_step_deg: Option<f64>,
+    /// Lasers spread evenly over the HDL-64E's +2°…−24.33° span (64: its own table).
+    #[arg(long, conflicts_with_all = ["sensor", "laser_table"])]
+    lasers: Option<usize>,
+    /// Sensor model to simulate, with its laser table and azimuth step: hdl-64e, hdl-32e,
+    /// vlp-16, vlp-32c, os-64, os-128 (default hdl-64e).
+    #[arg(long, value_parser = super::parse_sensor)]
+    sensor: Option<SensorKind>,
+    /// Laser elevation table to simulate (one angle in degrees per line or comma-separated).
+    #[arg(long, value_name = "FILE", conflicts_with = "sensor")]
+    laser_table: Option<PathBuf>,
+    /// Sensor height above the road, metres.
+    #[arg(long, default_value_t = 1.73)]
+    mount_height_m: f64,
 }
 
 /// Run `lidar simulate`.
@@ -45,24 +56,32 @@ pub(super) fn simulate(a: SimArgs) -> anyhow::Result<()> {
     if a.frames == 0 {
         return Err(bad_input(anyhow::anyhow!("--frames must be at least 1")));
     }
-    if !(a.azimuth_step_deg > 0.0 && a.azimuth_step_deg <= 10.0) {
+    let step = a
+        .azimuth_step_deg
+        .unwrap_or_else(|| a.sensor.map_or(0.18, SensorKind::azimuth_step_deg));
+    if !(step > 0.0 && step <= 10.0) {
         return Err(bad_input(anyhow::anyhow!(
             "--azimuth-step-deg must be in (0, 10]"
         )));
     }
-    let table = if a.sensor.laser_table.is_some() {
-        table(&a.sensor)?
-    } else if a.lasers == 64 {
-        LaserTable::hdl64e()
-    } else if a.lasers >= 1 {
-        LaserTable::uniform(a.lasers, -24.33, 2.0)
-    } else {
-        return Err(bad_input(anyhow::anyhow!("--lasers must be at least 1")));
+    if !(a.mount_height_m > 0.0 && a.mount_height_m < 10.0) {
+        return Err(bad_input(anyhow::anyhow!(
+            "--mount-height-m must be in (0, 10) m"
+        )));
+    }
+    let table = match (&a.laser_table, a.sensor, a.lasers) {
+        (Some(p), _, _) => read_table(p)?,
+        (None, Some(k), _) => k.table(),
+        (None, None, None | Some(64)) => LaserTable::hdl64e(),
+        (None, None, Some(n)) if n >= 1 => LaserTable::uniform(n, -24.33, 2.0),
+        (None, None, Some(_)) => {
+            return Err(bad_input(anyhow::anyhow!("--lasers must be at least 1")));
+        }
     };
     let sensor = SensorModel {
         table,
-        azimuth_step_deg: a.azimuth_step_deg,
-        mount_height_m: a.sensor.mount_height_m.unwrap_or(1.73),
+        azimuth_step_deg: step,
+        mount_height_m: a.mount_height_m,
         ..SensorModel::default()
     };
     let mix = match a.scene {
