@@ -708,7 +708,7 @@ mod tests {
     }
 
     #[test]
-    fn the_mean_alone_is_predicts_mean_bit_for_bit() -> Result<()> {
+    fn predict_mean_equals_the_mean_of_predict_bit_for_bit() -> Result<()> {
         // Both of predict's paths: per point (n ≤ 64 or few queries) and the blocked solve.
         for (n, queries) in [(40, 30), (40, 3), (150, 200)] {
             let (x, mut y) = ground(n);

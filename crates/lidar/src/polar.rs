@@ -3,10 +3,10 @@
 use crate::cloud::Point;
 
 /// The angle of the direction (`x`, `y`), radians in −π..π (a point's azimuth from its `y`
-/// and `x`, its elevation from its `z` and range): what `y.atan2(x)` gives, within one unit in
-/// the last place (nearly always the correctly rounded
-/// value), at a fraction of libm's cost. The argument is reduced to |t| ≤ tan(π/8) and
-/// atan(t)/t is a degree-7 polynomial in t² (relative error below 1e-12), all in f64.
+/// and `x`, its elevation from its `z` and range): the correctly rounded angle within one unit
+/// in the last place, nearly always exactly (as libm's `y.atan2(x)`), at a fraction of its
+/// cost. The argument is reduced to |t| ≤ tan(π/8) and atan(t)/t is a degree-7 polynomial in
+/// t² (relative error below 1e-12), all in f64.
 pub fn atan2(y: f32, x: f32) -> f32 {
     use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
     const TAN_PI_8: f64 = 0.414_213_562_373_095_1;
@@ -287,7 +287,7 @@ mod tests {
     }
 
     #[test]
-    fn atan2_is_libms_within_one_ulp_and_nearly_always_exact() {
+    fn atan2_is_the_rounded_angle_within_one_ulp_and_nearly_always_exact() {
         let mut state = 0x2545_F491_4F6C_DD1Du64;
         let mut next = || {
             state ^= state << 13;
