@@ -162,6 +162,42 @@ fn simulate_writes_the_sensor_it_is_given() {
 }
 
 #[test]
+fn a_directory_leaves_its_reference_csvs_out() {
+    // A scan CSV and a reference CSV (`--reference`'s `index` column) side by side.
+    let d = tempdir();
+    let dir = d.path().join("scans");
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut s = String::from("x,y,z\n");
+    for i in 0..200 {
+        let a = i as f64 * 0.0314;
+        s.push_str(&format!("{},{},-1.73\n", 8.0 * a.cos(), 8.0 * a.sin()));
+    }
+    write(&dir.join("a.csv"), s);
+    write(
+        &dir.join("a_ref.csv"),
+        "index,x,y,z,kind\n3,1,2,-1.7,road_side\n",
+    );
+    let so = curbfuse_ok(
+        d.path(),
+        &["lidar", "detect", "--data", "scans", "--out", "curbs"],
+    );
+    assert!(
+        so.contains("1 scans") && so.contains("a_ref.csv left out"),
+        "{so}"
+    );
+    assert!(d.path().join("curbs/a.csv").is_file());
+    assert!(!d.path().join("curbs/a_ref.csv").exists());
+    let so = curbfuse_ok(
+        d.path(),
+        &["bench", "lidar", "--data", "scans", "--reps", "1"],
+    );
+    assert!(
+        so.contains("on 1 scans") && so.contains("a_ref.csv left out"),
+        "{so}"
+    );
+}
+
+#[test]
 fn csv_with_nan_is_read_and_counted() {
     let d = tempdir();
     let mut s = String::from("x,y,z,intensity\n");

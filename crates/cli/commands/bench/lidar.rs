@@ -86,19 +86,11 @@ struct RealTiming {
     max_ms: f64,
 }
 
-fn measure_real(a: &Args, dir: &std::path::Path) -> anyhow::Result<Vec<RealTiming>> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| bad_input(anyhow::anyhow!("{}: {e}", dir.display())))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.is_file() && cloud::is_cloud_file(p))
-        .collect();
-    files.sort();
-    if files.is_empty() {
-        return Err(bad_input(anyhow::anyhow!(
-            "{}: no .bin, .pcd.bin, .pcd or .csv scans",
-            dir.display()
-        )));
-    }
+/// Time every scan of `dir`; also says which reference CSVs were left out.
+fn measure_real(a: &Args, dir: &std::path::Path) -> anyhow::Result<(Vec<RealTiming>, String)> {
+    let listed = crate::commands::lidar::ScanDir::list(dir)?;
+    let skipped = listed.skipped();
+    let files = listed.scans;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(a.threads.max(1))
         .build()?;
@@ -132,15 +124,15 @@ fn measure_real(a: &Args, dir: &std::path::Path) -> anyhow::Result<Vec<RealTimin
             max_ms: t[t.len() - 1],
         });
     }
-    Ok(out)
+    Ok((out, skipped))
 }
 
 /// Run the benchmark and print the result.
 pub(crate) fn run(a: Args) -> anyhow::Result<()> {
     if let Some(dir) = &a.data {
-        let r = measure_real(&a, dir)?;
+        let (r, skipped) = measure_real(&a, dir)?;
         outln!(
-            "lidar detect on {} scans of {}: median (fastest–slowest) of {} runs each, {} thread(s), {} build",
+            "lidar detect on {} scans of {}{skipped}: median (fastest–slowest) of {} runs each, {} thread(s), {} build",
             r.len(),
             dir.display(),
             a.reps.max(1),

@@ -11,7 +11,7 @@ use curb_lidar::plot::{self, Bev};
 use curb_lidar::sensor::{Mount, SensorKind};
 use rayon::prelude::*;
 
-use super::{SensorArgs, lidar_err, params, scan_files, table, write};
+use super::{ScanDir, SensorArgs, lidar_err, params, table, write};
 use crate::bad_input;
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -269,10 +269,12 @@ pub(super) fn detect(a: DetectArgs) -> anyhow::Result<()> {
             "--reference scores one scan: give --data a file"
         )));
     }
-    let files = if many {
-        scan_files(&a.input)?
+    let (files, skipped) = if many {
+        let d = ScanDir::list(&a.input)?;
+        let skipped = d.skipped();
+        (d.scans, skipped)
     } else {
-        vec![a.input.clone()]
+        (vec![a.input.clone()], String::new())
     };
     for dir in [&a.out, &a.plot].into_iter().flatten().filter(|_| many) {
         std::fs::create_dir_all(dir)
@@ -298,6 +300,6 @@ pub(super) fn detect(a: DetectArgs) -> anyhow::Result<()> {
         total += r.curbs;
         outln!("{}", r.line)?;
     }
-    outln!("{} scans, {} curb points", files.len(), total)?;
+    outln!("{} scans, {} curb points{skipped}", files.len(), total)?;
     Ok(())
 }

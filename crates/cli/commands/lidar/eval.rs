@@ -8,7 +8,7 @@ use curb_lidar::pipeline::{self, Method, MountSpec};
 use curb_lidar::plot::{self, Bev};
 use curb_lidar::sim::{self, Truth};
 
-use super::{SensorArgs, lidar_err, params, scan_files, table, write};
+use super::{ScanDir, SensorArgs, lidar_err, params, table, write};
 use crate::bad_input;
 use crate::progress::Progress;
 
@@ -56,7 +56,7 @@ pub(super) fn evaluate(a: EvalArgs) -> anyhow::Result<()> {
         max_range_m: a.max_range_m,
         ..EvalParams::default()
     };
-    let files = scan_files(&a.data)?;
+    let files = ScanDir::list(&a.data)?.scans;
     let truth_dir = a.data.join("truth");
     // A simulated directory records its mount height: the detector is scored, not the
     // estimate of the mounting (unless the options say otherwise).

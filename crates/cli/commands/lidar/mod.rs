@@ -139,27 +139,74 @@ fn params(s: &SensorArgs) -> anyhow::Result<DetectParams> {
     Ok(p)
 }
 
-/// The scans of a directory (its `velodyne/` subdirectory when present), sorted.
-fn scan_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
-    let d = if dir.join("velodyne").is_dir() {
-        dir.join("velodyne")
-    } else {
-        dir.to_path_buf()
-    };
-    let mut v: Vec<PathBuf> = std::fs::read_dir(&d)
-        .with_context(|| format!("{}: cannot list", d.display()))
-        .map_err(bad_input)?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.is_file() && cloud::is_cloud_file(p))
-        .collect();
-    v.sort();
-    if v.is_empty() {
-        return Err(bad_input(anyhow::anyhow!(
-            "{}: no .bin, .pcd or .csv scans",
-            d.display()
-        )));
+/// The scans of a directory (its `velodyne/` subdirectory when present), sorted, with the
+/// reference CSVs beside them left out: a `.csv` whose header names an `index` column holds
+/// labelled point indices for `--reference`, not points.
+pub(crate) struct ScanDir {
+    /// The scan files.
+    pub(crate) scans: Vec<PathBuf>,
+    /// The reference CSVs left out.
+    pub(crate) references: Vec<PathBuf>,
+}
+
+impl ScanDir {
+    /// List `dir`; a directory without scans is bad input.
+    pub(crate) fn list(dir: &Path) -> anyhow::Result<ScanDir> {
+        let d = if dir.join("velodyne").is_dir() {
+            dir.join("velodyne")
+        } else {
+            dir.to_path_buf()
+        };
+        let mut files: Vec<PathBuf> = std::fs::read_dir(&d)
+            .with_context(|| format!("{}: cannot list", d.display()))
+            .map_err(bad_input)?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.is_file() && cloud::is_cloud_file(p))
+            .collect();
+        files.sort();
+        let (references, scans): (Vec<PathBuf>, Vec<PathBuf>) =
+            files.into_iter().partition(|p| is_reference_csv(p));
+        if scans.is_empty() {
+            return Err(bad_input(anyhow::anyhow!(
+                "{}: no .bin, .pcd.bin, .pcd or .csv scans",
+                d.display()
+            )));
+        }
+        Ok(ScanDir { scans, references })
     }
-    Ok(v)
+
+    /// What was left out, for the report ("" when nothing).
+    pub(crate) fn skipped(&self) -> String {
+        if self.references.is_empty() {
+            return String::new();
+        }
+        let names: Vec<String> = self
+            .references
+            .iter()
+            .map(|p| {
+                p.file_name()
+                    .map_or_else(String::new, |n| n.to_string_lossy().into_owned())
+            })
+            .collect();
+        format!(
+            " ({} left out: a reference CSV with an `index` column, not a scan)",
+            names.join(", ")
+        )
+    }
+}
+
+/// A `.csv` whose first line names an `index` column (a `--reference` file).
+fn is_reference_csv(p: &Path) -> bool {
+    use std::io::BufRead;
+    let csv = p.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+    let Some(file) = csv.then(|| std::fs::File::open(p).ok()).flatten() else {
+        return false;
+    };
+    let mut first = String::new();
+    if std::io::BufReader::new(file).read_line(&mut first).is_err() {
+        return false;
+    }
+    first.split(',').any(|t| t.trim() == "index")
 }
 
 /// Write a text file atomically.
