@@ -216,7 +216,13 @@ impl Piece {
 
     /// The piece holding range `r` of radial bin `k`.
     fn between(grid: &PolarGrid, h: &[f32], k: usize, r: f32) -> Piece {
-        Piece::interval(grid, h, k + usize::from(f64::from(r) >= grid.centre(k)))
+        Piece::interval(grid, h, Piece::index(k, r, grid.centre(k)))
+    }
+
+    /// The interval holding range `r` of radial bin `k`, whose centre is `centre_k`: the one
+    /// ending at that centre below it, the one starting there from it on.
+    fn index(k: usize, r: f32, centre_k: f64) -> usize {
+        k + usize::from(f64::from(r) >= centre_k)
     }
 
     fn at(self, r: f32) -> f32 {
@@ -238,8 +244,7 @@ impl ProfilePieces {
     /// radial`), as [`RoadModel::height_in`].
     pub fn at(&self, sector: usize, r: f32) -> f32 {
         let (seg, k) = (sector / self.nr, sector % self.nr);
-        let j = k + usize::from(f64::from(r) >= self.centre[k]);
-        self.pieces[seg * (self.nr + 1) + j].at(r)
+        self.pieces[seg * (self.nr + 1) + Piece::index(k, r, self.centre[k])].at(r)
     }
 }
 

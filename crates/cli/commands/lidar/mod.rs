@@ -115,18 +115,25 @@ fn read_table(p: &Path) -> anyhow::Result<LaserTable> {
     LaserTable::parse(p, &text).map_err(lidar_err)
 }
 
+/// `--mount-height-m` lies in (0, 10) m.
+fn check_mount_height(h: f64) -> anyhow::Result<()> {
+    if h > 0.0 && h < 10.0 {
+        Ok(())
+    } else {
+        Err(bad_input(anyhow::anyhow!(
+            "--mount-height-m must be in (0, 10) m"
+        )))
+    }
+}
+
 /// The detection parameters of the sensor options, checked.
 fn params(s: &SensorArgs) -> anyhow::Result<DetectParams> {
     let p = match &s.params {
         Some(f) => curb_lidar::params::read_params(f).map_err(lidar_err)?,
         None => DetectParams::default(),
     };
-    if let Some(h) = s.mount_height_m
-        && !(h > 0.0 && h < 10.0)
-    {
-        return Err(bad_input(anyhow::anyhow!(
-            "--mount-height-m must be in (0, 10) m"
-        )));
+    if let Some(h) = s.mount_height_m {
+        check_mount_height(h)?;
     }
     for (name, v) in [("--roll-deg", s.roll_deg), ("--pitch-deg", s.pitch_deg)] {
         if let Some(v) = v

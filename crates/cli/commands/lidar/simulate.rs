@@ -6,7 +6,7 @@ use curb_lidar::sim::{self, SceneKind, SceneMix, SensorModel};
 
 use curb_lidar::sensor::SensorKind;
 
-use super::{lidar_err, read_table};
+use super::{check_mount_height, lidar_err, read_table};
 use crate::bad_input;
 use crate::progress::Progress;
 
@@ -64,11 +64,7 @@ pub(super) fn simulate(a: SimArgs) -> anyhow::Result<()> {
             "--azimuth-step-deg must be in (0, 10]"
         )));
     }
-    if !(a.mount_height_m > 0.0 && a.mount_height_m < 10.0) {
-        return Err(bad_input(anyhow::anyhow!(
-            "--mount-height-m must be in (0, 10) m"
-        )));
-    }
+    check_mount_height(a.mount_height_m)?;
     let table = match (&a.laser_table, a.sensor, a.lasers) {
         (Some(p), _, _) => read_table(p)?,
         (None, Some(k), _) => k.table(),
