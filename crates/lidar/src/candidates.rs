@@ -230,7 +230,8 @@ fn ang(a: f32, b: f32) -> f64 {
     d.min(std::f64::consts::TAU - d)
 }
 
-/// A ring step's sides reach at most this far from the point tested (horizontally), metres.
+/// A ring step's sides reach at most this far from the point tested (horizontally), metres,
+/// or farther where the ring's returns are farther apart ([`RingView::reach_per_m`]).
 const STEP_REACH_M: f32 = 0.8;
 
 /// One ring sorted by azimuth (`ring`: indices into the scan), with what a ring-step side needs
@@ -241,24 +242,32 @@ struct RingView<'a> {
     part: &'a Partition,
     /// Azimuth window, radians.
     win: f64,
+    /// The sides reach at least this far per metre of the tested point's range: the cluster
+    /// gap θ_thr (radians), which spans several azimuth steps of the sensor, so a sparse
+    /// sensor's side of consecutive returns still fits at long range.
+    reach_per_m: f64,
 }
 
 impl RingView<'_> {
     /// The `k` points after position `pos` in direction `dir`, skipping the first `skip`, all
-    /// within `win` of azimuth and [`STEP_REACH_M`] of the point at `pos`, into `out`; false
-    /// when the ring does not have them there.
+    /// within `win` of azimuth and [`STEP_REACH_M`] (or `reach_per_m` times its range) of the
+    /// point at `pos`, into `out`; false when the ring does not have them there.
     fn side(&self, pos: usize, dir: isize, skip: usize, k: usize, out: &mut Vec<usize>) -> bool {
         out.clear();
         let n = self.ring.len() as isize;
         let i0 = self.ring[pos] as usize;
         let o = &self.points[i0];
+        // Squared, in f64 (where the squares of f32 differences are exact).
+        let reach = f64::from(STEP_REACH_M).max(f64::from(self.part.range[i0]) * self.reach_per_m);
+        let reach2 = reach * reach;
         for j in 1..=(skip + k) as isize {
             let i = self.ring[(pos as isize + dir * j).rem_euclid(n) as usize] as usize;
             let q = &self.points[i];
             if i == i0 || ang(self.part.azimuth[i], self.part.azimuth[i0]) > self.win {
                 return false;
             }
-            if (q.x - o.x).hypot(q.y - o.y) > STEP_REACH_M {
+            let (dx, dy) = (f64::from(q.x - o.x), f64::from(q.y - o.y));
+            if dx * dx + dy * dy > reach2 {
                 return false;
             }
             if j as usize > skip {
@@ -301,6 +310,7 @@ fn ring_steps(
         points,
         part,
         win,
+        reach_per_m: p.cluster_gap_deg.to_radians(),
     };
     let (mut road, mut top, mut buf) = (Vec::new(), Vec::with_capacity(k), Vec::new());
     // Of the positions in a row that pass, the largest step, and of equal ones the fewest face
@@ -406,8 +416,8 @@ pub fn select(
     let mut keyed: Vec<(f32, u32)> = Vec::new();
     let mut gaps: Vec<f64> = Vec::new();
     for ring in &mut rings {
-        // By azimuth, on (azimuth, index) pairs: a ring in scan order is one or two sorted
-        // runs, which the stable sort merges in linear time (ties keep the file's order).
+        // By azimuth, on (azimuth, index) pairs: a ring in scan order is a few sorted runs,
+        // which the stable sort merges in linear time (ties keep the file's order).
         keyed.clear();
         keyed.extend(ring.iter().map(|&i| (part.azimuth[i as usize], i)));
         keyed.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -529,16 +539,23 @@ fn label_boundaries(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pipeline::DetectParams;
+    use crate::sensor::SensorKind;
 
     /// One ring of `n` returns 5 m around the sensor (x forward, y left), at heights `z(az)`.
     fn ring_of(n: usize, z: impl Fn(f64) -> f64) -> Vec<Point> {
+        ring_at(n, 5.0, z)
+    }
+
+    /// One ring of `n` returns `radius` metres around the sensor, at heights `z(az)`.
+    fn ring_at(n: usize, radius: f64, z: impl Fn(f64) -> f64) -> Vec<Point> {
         (0..n)
             .map(|k| {
                 let az =
                     -std::f64::consts::PI + (k as f64 + 0.5) * std::f64::consts::TAU / n as f64;
                 Point {
-                    x: (5.0 * az.cos()) as f32,
-                    y: (5.0 * az.sin()) as f32,
+                    x: (radius * az.cos()) as f32,
+                    y: (radius * az.sin()) as f32,
                     z: z(az) as f32,
                     intensity: 0.0,
                     ring: 0,
@@ -590,6 +607,28 @@ mod tests {
         };
         let (steps, curbs) = steps_of(&pts, -1.65, &off);
         assert!(steps.is_empty() && curbs.is_empty(), "{steps:?} {curbs:?}");
+    }
+
+    #[test]
+    fn a_sparse_sensors_ring_step_at_long_range_is_found_with_its_cluster_gap() {
+        // An Ouster's 0.35° steps at 70 m put returns 0.43 m apart: a side of 3 reaches 1.3 m,
+        // beyond 0.8 m and beyond the HDL-64E's 1° cluster gap at that range (1.2 m). The
+        // cluster gap for the Ouster (6 steps, 2.1°) lets its sides reach 2.6 m there.
+        let n = (360.0 / SensorKind::Os64.azimuth_step_deg()).round() as usize;
+        let pts = ring_at(n, 70.0, |az| if az >= 0.0 { -1.61 } else { -1.73 });
+        let hdl = CandidateParams::default();
+        let (steps, _) = steps_of(&pts, -1.73, &hdl);
+        assert!(steps.is_empty(), "{steps:?}");
+        let os = DetectParams::default()
+            .for_sensor(SensorKind::Os64)
+            .candidates;
+        assert!(os.cluster_gap_deg > 2.0, "{}", os.cluster_gap_deg);
+        let (steps, _) = steps_of(&pts, -1.73, &os);
+        // Both edges of the raised half, each at its first raised point.
+        let raised = |i: usize| (pts[i].z + 1.61).abs() < 1e-6;
+        assert_eq!(steps.len(), 2, "{steps:?}");
+        assert!(steps.iter().all(|&i| raised(i)), "{steps:?}");
+        assert!(steps.contains(&(n / 2)), "{steps:?}");
     }
 
     #[test]

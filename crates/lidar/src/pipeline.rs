@@ -140,6 +140,53 @@ impl DetectParams {
     }
 }
 
+/// The sensor model a scan is detected with: the one given, else the one its rings match
+/// ([`SensorKind::detect`]). Every command that detects (`lidar detect`, `lidar eval`, `bench
+/// lidar`) chooses it, and the parameters for it, here.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SensorChoice {
+    /// Named by the user.
+    Given(SensorKind),
+    /// Matched from the scan's rings.
+    Detected(SensorKind),
+    /// No model matched: the parameters stay as they are.
+    Unknown,
+}
+
+impl SensorChoice {
+    /// `given`, else the model the rings of `points` match.
+    pub fn of(given: Option<SensorKind>, points: &[Point]) -> Self {
+        match given {
+            Some(k) => SensorChoice::Given(k),
+            None => {
+                SensorKind::detect(points).map_or(SensorChoice::Unknown, SensorChoice::Detected)
+            }
+        }
+    }
+
+    /// The model, when there is one.
+    pub fn kind(self) -> Option<SensorKind> {
+        match self {
+            SensorChoice::Given(k) | SensorChoice::Detected(k) => Some(k),
+            SensorChoice::Unknown => None,
+        }
+    }
+
+    /// How it was chosen: `given`, `detected` or `unknown`.
+    pub fn how(self) -> &'static str {
+        match self {
+            SensorChoice::Given(_) => "given",
+            SensorChoice::Detected(_) => "detected",
+            SensorChoice::Unknown => "unknown",
+        }
+    }
+
+    /// `p` for this model ([`DetectParams::for_sensor`]; unchanged when unknown).
+    pub fn params(self, p: &DetectParams) -> DetectParams {
+        self.kind().map_or_else(|| p.clone(), |k| p.for_sensor(k))
+    }
+}
+
 /// The mounting as given; what is `None` is estimated from the scan ([`sensor::estimate_mount`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct MountSpec {
@@ -313,6 +360,46 @@ mod tests {
             seed: 0,
             points: f.points.len(),
         }
+    }
+
+    #[test]
+    fn the_sensor_is_the_given_one_else_the_one_the_rings_match_and_sets_the_windows() {
+        // Every VLP-16 laser's returns from a wall 20 m around.
+        let points: Vec<Point> = (SensorKind::Vlp16.table().elevation_deg.iter().enumerate())
+            .flat_map(|(ring, e)| {
+                let el = e.to_radians();
+                (0..50).map(move |k| {
+                    let az = k as f64 * 0.1;
+                    Point {
+                        x: (20.0 * el.cos() * az.cos()) as f32,
+                        y: (20.0 * el.cos() * az.sin()) as f32,
+                        z: (20.0 * el.sin()) as f32,
+                        intensity: 0.0,
+                        ring: ring as u16,
+                    }
+                })
+            })
+            .collect();
+        let p = DetectParams::default();
+        let c = SensorChoice::of(None, &points);
+        assert_eq!(c, SensorChoice::Detected(SensorKind::Vlp16));
+        assert_eq!(c.how(), "detected");
+        // 0.2° steps: the cluster gap and the road window widen to 6 and 12 steps.
+        let q = c.params(&p);
+        assert!((q.candidates.cluster_gap_deg - 1.2).abs() < 1e-9, "{q:?}");
+        assert!((q.candidates.road_window_deg - 2.4).abs() < 1e-9, "{q:?}");
+        assert_eq!(q.profile, p.profile);
+        let g = SensorChoice::of(Some(SensorKind::Hdl64e), &points);
+        assert_eq!((g.kind(), g.how()), (Some(SensorKind::Hdl64e), "given"));
+        assert!((g.params(&p).candidates.cluster_gap_deg - 1.02).abs() < 1e-9);
+        // Returns without rings match no model; the parameters stay as they are.
+        let mut none = points.clone();
+        for q in &mut none {
+            q.ring = crate::cloud::NO_RING;
+        }
+        let u = SensorChoice::of(None, &none);
+        assert_eq!((u, u.how()), (SensorChoice::Unknown, "unknown"));
+        assert_eq!(u.params(&p), p);
     }
 
     #[test]

@@ -215,6 +215,9 @@ impl Partition {
             sector: Vec::with_capacity(n),
             lowest: vec![OUTSIDE; grid.n_sectors()],
         };
+        // The height of each sector's lowest point so far, beside its index (no read back
+        // into the scan per point).
+        let mut low_z = vec![f32::INFINITY; grid.n_sectors()];
         for (i, pt) in points.iter().enumerate() {
             let r = (pt.x * pt.x + pt.y * pt.y).sqrt();
             let az = atan2(pt.y, pt.x);
@@ -227,9 +230,12 @@ impl Partition {
             };
             p.sector.push(s);
             if s != OUTSIDE {
-                let l = &mut p.lowest[s as usize];
-                if *l == OUTSIDE || points[*l as usize].z > pt.z {
-                    *l = i as u32;
+                let s = s as usize;
+                // The first point of a sector, or one strictly lower (a NaN height never
+                // replaces, and a sector of NaN heights keeps its first point).
+                if p.lowest[s] == OUTSIDE || low_z[s] > pt.z {
+                    p.lowest[s] = i as u32;
+                    low_z[s] = pt.z;
                 }
             }
         }

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use curb_lidar::cloud::{self, LaserTable};
-use curb_lidar::pipeline::{self, DetectParams, Method, MountSpec};
+use curb_lidar::pipeline::{self, DetectParams, Method, MountSpec, SensorChoice};
 use curb_lidar::sensor::SensorKind;
 use curb_lidar::sim::{self, SceneMix, SensorModel};
 
@@ -99,8 +99,8 @@ fn measure_real(a: &Args, dir: &std::path::Path) -> anyhow::Result<(Vec<RealTimi
     let mut out = Vec::new();
     for f in &files {
         let c = cloud::read_cloud(f, &LaserTable::hdl64e()).map_err(bad_input)?;
-        let kind = SensorKind::detect(&c.points);
-        let q = kind.map_or_else(|| p.clone(), |k| p.for_sensor(k));
+        let choice = SensorChoice::of(None, &c.points);
+        let (kind, q) = (choice.kind(), choice.params(&p));
         let spec = MountSpec::default();
         let run = || pipeline::detect_scan(&c.points, Method::Igpr, &q, &*fit, &spec);
         pool.install(run);

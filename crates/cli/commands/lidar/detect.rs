@@ -6,7 +6,7 @@ use anyhow::Context;
 use curb_lidar::candidates::CurbPoint;
 use curb_lidar::cloud::{self, LaserTable};
 use curb_lidar::eval::{self, EvalParams};
-use curb_lidar::pipeline::{self, DetectParams, Method, MountSpec};
+use curb_lidar::pipeline::{self, DetectParams, Method, MountSpec, SensorChoice};
 use curb_lidar::plot::{self, Bev};
 use curb_lidar::sensor::{Mount, SensorKind};
 use rayon::prelude::*;
@@ -100,17 +100,6 @@ struct ScanResult {
     curbs: usize,
 }
 
-/// The sensor model for a scan: `--sensor`, else detected from its rings.
-fn sensor_of(given: Option<SensorKind>, c: &cloud::Cloud) -> (Option<SensorKind>, &'static str) {
-    match given {
-        Some(k) => (Some(k), "given"),
-        None => match SensorKind::detect(&c.points) {
-            Some(k) => (Some(k), "detected"),
-            None => (None, "unknown"),
-        },
-    }
-}
-
 fn mount_words(m: &Mount, spec: &MountSpec) -> String {
     let slope = m.slope[0].hypot(m.slope[1]).atan().to_degrees();
     format!(
@@ -149,8 +138,9 @@ fn detect_one(
     many: bool,
 ) -> anyhow::Result<ScanResult> {
     let c = cloud::read_cloud_as(f, a.format.map(FormatArg::format), table).map_err(lidar_err)?;
-    let (kind, how) = sensor_of(a.sensor.sensor, &c);
-    let p = kind.map_or_else(|| p.clone(), |k| p.for_sensor(k));
+    let choice = SensorChoice::of(a.sensor.sensor, &c.points);
+    let (kind, how) = (choice.kind(), choice.how());
+    let p = choice.params(p);
     let spec = a.sensor.mount();
     let t0 = Instant::now();
     let (d, mount) = pipeline::detect_scan(&c.points, m, &p, fit, &spec);

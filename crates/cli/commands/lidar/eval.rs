@@ -4,7 +4,7 @@ use std::time::Instant;
 
 use curb_lidar::cloud;
 use curb_lidar::eval::{self, Counts, EvalParams};
-use curb_lidar::pipeline::{self, Method, MountSpec};
+use curb_lidar::pipeline::{self, Method, MountSpec, SensorChoice};
 use curb_lidar::plot::{self, Bev};
 use curb_lidar::sim::{self, Truth};
 
@@ -86,11 +86,13 @@ pub(super) fn evaluate(a: EvalArgs) -> anyhow::Result<()> {
         let truth: Truth = sim::read_json(&tp).map_err(lidar_err)?;
         synthetic &= truth.synthetic;
         let c = cloud::read_cloud(f, &table).map_err(lidar_err)?;
+        // The sensor model and its parameters as `lidar detect` chooses them.
+        let q = SensorChoice::of(a.sensor.sensor, &c.points).params(&p);
         let t0 = Instant::now();
-        let (di, _) = pipeline::detect_scan(&c.points, Method::Igpr, &p, &*fit, &spec);
+        let (di, _) = pipeline::detect_scan(&c.points, Method::Igpr, &q, &*fit, &spec);
         secs += t0.elapsed().as_secs_f64();
         pts += c.points.len();
-        let (dr, _) = pipeline::detect_scan(&c.points, Method::Ransac, &p, &*fit, &spec);
+        let (dr, _) = pipeline::detect_scan(&c.points, Method::Ransac, &q, &*fit, &spec);
         let (ci, cr) = (
             eval::score_frame(&di.curbs, &truth, &ep),
             eval::score_frame(&dr.curbs, &truth, &ep),
