@@ -12,7 +12,7 @@
 //! centimetres of ring, so an error of the model common to both sides cancels, and a surface
 //! that only drifts across the obstacle threshold is no step.
 use crate::cloud::{NO_RING, Point};
-use crate::polar::{OUTSIDE, Partition, PolarGrid};
+use crate::polar::{OUTSIDE, Partition, PolarGrid, floor_i32};
 
 /// Candidate-selector parameters.
 ///
@@ -199,7 +199,7 @@ impl TallMap {
     }
 
     fn idx(cell: f32, half: i32, x: f32, y: f32) -> Option<usize> {
-        let (i, j) = ((x / cell).floor() as i32, (y / cell).floor() as i32);
+        let (i, j) = (floor_i32(x / cell), floor_i32(y / cell));
         if i.abs() > half || j.abs() > half {
             return None;
         }
@@ -413,16 +413,20 @@ pub fn select(
     let tall = TallMap::new(points, height, p);
     let win = p.road_window_deg.to_radians();
     let mut out = Vec::new();
-    let mut keyed: Vec<(f32, u32)> = Vec::new();
+    let mut keyed: Vec<u64> = Vec::new();
     let mut gaps: Vec<f64> = Vec::new();
     for ring in &mut rings {
-        // By azimuth, on (azimuth, index) pairs: a ring in scan order is a few sorted runs,
-        // which the stable sort merges in linear time (ties keep the file's order).
+        // By azimuth, ties in the file's order: one integer key per point, the azimuth's
+        // total order above its index (the ring lists its points by index). A ring in scan
+        // order is a few sorted runs, which the stable sort merges in linear time.
         keyed.clear();
-        keyed.extend(ring.iter().map(|&i| (part.azimuth[i as usize], i)));
-        keyed.sort_by(|a, b| a.0.total_cmp(&b.0));
+        keyed
+            .extend(ring.iter().map(|&i| {
+                (u64::from(ordered_bits(part.azimuth[i as usize])) << 32) | u64::from(i)
+            }));
+        keyed.sort();
         ring.clear();
-        ring.extend(keyed.iter().map(|k| k.1));
+        ring.extend(keyed.iter().map(|&k| k as u32));
         let mut picked = label_boundaries(ring, points, part, height, obstacle, p, &mut gaps);
         let labelled = picked.len();
         for pos in ring_steps(ring, points, part, height, p, win) {
@@ -453,6 +457,12 @@ pub fn select(
         }
     }
     out
+}
+
+/// The bits of `v` as an unsigned integer in [`f32::total_cmp`]'s order.
+fn ordered_bits(v: f32) -> u32 {
+    let b = v.to_bits();
+    if b >> 31 == 1 { !b } else { b | 0x8000_0000 }
 }
 
 /// The label test on one ring (`ring`: indices into the scan, by azimuth): positions of the
@@ -607,6 +617,38 @@ mod tests {
         };
         let (steps, curbs) = steps_of(&pts, -1.65, &off);
         assert!(steps.is_empty() && curbs.is_empty(), "{steps:?} {curbs:?}");
+    }
+
+    #[test]
+    fn ordered_bits_sort_as_total_cmp() {
+        let mut v = vec![
+            0.0f32,
+            -0.0,
+            1.0,
+            -1.0,
+            f32::MIN,
+            f32::MAX,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -f32::NAN,
+            f32::MIN_POSITIVE,
+            -f32::MIN_POSITIVE,
+            1e-45,
+            -1e-45,
+            3.1,
+            -3.1,
+        ];
+        v.extend((0..500).map(|k| (k as f32 * 0.7).sin() * 3.2));
+        for a in &v {
+            for b in &v {
+                assert_eq!(
+                    ordered_bits(*a).cmp(&ordered_bits(*b)),
+                    a.total_cmp(b),
+                    "{a} {b}"
+                );
+            }
+        }
     }
 
     #[test]

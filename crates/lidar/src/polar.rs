@@ -2,6 +2,18 @@
 //! with the same azimuth index form a segment. Each point gets its range, azimuth and sector.
 use crate::cloud::Point;
 
+/// `v.floor() as i32` without a call to libm's `floorf` (which a build for the baseline x86-64,
+/// without SSE4.1's `roundss`, makes for every cell index): the same value for every `v`,
+/// saturating beyond the `i32` range and 0 for NaN.
+pub fn floor_i32(v: f32) -> i32 {
+    let t = v as i32;
+    if (t as f32) > v {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
 /// The angle of the direction (`x`, `y`), radians in −π..π (a point's azimuth from its `y`
 /// and `x`, its elevation from its `z` and range): the correctly rounded angle within one unit
 /// in the last place, nearly always exactly (as libm's `y.atan2(x)`), at a fraction of its
@@ -246,6 +258,34 @@ impl Partition {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn floor_i32_is_floor_as_i32() {
+        let mut cases = vec![
+            0.0f32,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            -1.5,
+            2.999_999_8,
+            -2.999_999_8,
+            8_388_607.5,
+            -8_388_608.0,
+            3e9,
+            -3e9,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            f32::MIN_POSITIVE,
+            -f32::MIN_POSITIVE,
+        ];
+        cases.extend((-4000..4000).map(|k| k as f32 * 0.037));
+        for v in cases {
+            assert_eq!(floor_i32(v), v.floor() as i32, "{v}");
+        }
+    }
 
     #[test]
     fn sectors_follow_equations_13_and_14() {

@@ -2,6 +2,7 @@
 //! VLP-32C, Ouster OS 64/128), detection of the model from a scan's rings, and the mounting
 //! (height above the road, roll and pitch) estimated from the scan's ground.
 use crate::cloud::{LaserTable, NO_RING, Point};
+use crate::polar::floor_i32;
 
 /// A sensor model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -229,7 +230,7 @@ pub fn estimate_mount(points: &[Point]) -> Option<Mount> {
         if !(4.0..64.0).contains(&r2) || p.z < -4.0 - 0.1 * r2.sqrt() {
             continue;
         }
-        let (i, j) = (p.x.floor() as i32 + HALF, p.y.floor() as i32 + HALF);
+        let (i, j) = (floor_i32(p.x) + HALF, floor_i32(p.y) + HALF);
         if (0..2 * HALF).contains(&i) && (0..2 * HALF).contains(&j) {
             let k = i as usize * side + j as usize;
             low[k] = low[k].min(p.z);
