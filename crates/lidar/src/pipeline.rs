@@ -365,21 +365,7 @@ mod tests {
     #[test]
     fn the_sensor_is_the_given_one_else_the_one_the_rings_match_and_sets_the_windows() {
         // Every VLP-16 laser's returns from a wall 20 m around.
-        let points: Vec<Point> = (SensorKind::Vlp16.table().elevation_deg.iter().enumerate())
-            .flat_map(|(ring, e)| {
-                let el = e.to_radians();
-                (0..50).map(move |k| {
-                    let az = k as f64 * 0.1;
-                    Point {
-                        x: (20.0 * el.cos() * az.cos()) as f32,
-                        y: (20.0 * el.cos() * az.sin()) as f32,
-                        z: (20.0 * el.sin()) as f32,
-                        intensity: 0.0,
-                        ring: ring as u16,
-                    }
-                })
-            })
-            .collect();
+        let points = sensor::laser_wall(&SensorKind::Vlp16.table(), 0.0);
         let p = DetectParams::default();
         let c = SensorChoice::of(None, &points);
         assert_eq!(c, SensorChoice::Detected(SensorKind::Vlp16));

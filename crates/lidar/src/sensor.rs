@@ -371,6 +371,30 @@ fn fit_plane(pts: &[&(f64, f64, f64)]) -> Option<(f64, f64, f64)> {
     Some((sol[0], sol[1], sol[2]))
 }
 
+/// A test scan: 50 returns of every laser of `table` from a wall 20 m around, over 5 rad of
+/// azimuth, the elevations shifted by `tilt_deg`.
+#[cfg(test)]
+pub(crate) fn laser_wall(table: &LaserTable, tilt_deg: f64) -> Vec<Point> {
+    table
+        .elevation_deg
+        .iter()
+        .enumerate()
+        .flat_map(|(ring, e)| {
+            let el = (e + tilt_deg).to_radians();
+            (0..50).map(move |k| {
+                let az = k as f64 * 0.1;
+                Point {
+                    x: (20.0 * el.cos() * az.cos()) as f32,
+                    y: (20.0 * el.cos() * az.sin()) as f32,
+                    z: (20.0 * el.sin()) as f32,
+                    intensity: 0.0,
+                    ring: ring as u16,
+                }
+            })
+        })
+        .collect()
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
 mod tests {
@@ -439,26 +463,8 @@ mod tests {
     #[test]
     fn sensor_detected_from_its_rings() {
         for kind in SensorKind::ALL {
-            let t = kind.table();
-            // Every laser at 20 m, tilted by 1° (all elevations shifted).
-            let pts: Vec<Point> = t
-                .elevation_deg
-                .iter()
-                .enumerate()
-                .flat_map(|(ring, e)| {
-                    let el = (e + 1.0).to_radians();
-                    (0..50).map(move |k| {
-                        let az = k as f64 * 0.1;
-                        Point {
-                            x: (20.0 * el.cos() * az.cos()) as f32,
-                            y: (20.0 * el.cos() * az.sin()) as f32,
-                            z: (20.0 * el.sin()) as f32,
-                            intensity: 0.0,
-                            ring: ring as u16,
-                        }
-                    })
-                })
-                .collect();
+            // Tilted by 1° (all elevations shifted).
+            let pts = laser_wall(&kind.table(), 1.0);
             assert_eq!(SensorKind::detect(&pts), Some(kind), "{kind:?}");
             assert_eq!(SensorKind::parse(kind.name()), Some(kind));
         }
