@@ -249,10 +249,10 @@ struct RingView<'a> {
 }
 
 impl RingView<'_> {
-    /// The `k` points after position `pos` in direction `dir`, skipping the first `skip`, all
-    /// within `win` of azimuth and [`STEP_REACH_M`] (or `reach_per_m` times its range) of the
-    /// point at `pos`, into `out`; false when the ring does not have them there.
-    fn side(&self, pos: usize, dir: isize, skip: usize, k: usize, out: &mut Vec<usize>) -> bool {
+    /// The points after position `pos` in direction `dir`, at most `max`, into `out`, up to
+    /// the first that lies beyond `win` of azimuth or beyond [`STEP_REACH_M`] (or
+    /// `reach_per_m` times its range) of the point at `pos`; returns how many.
+    fn side(&self, pos: usize, dir: isize, max: usize, out: &mut Vec<usize>) -> usize {
         out.clear();
         let n = self.ring.len() as isize;
         let i0 = self.ring[pos] as usize;
@@ -260,21 +260,19 @@ impl RingView<'_> {
         // Squared, in f64 (where the squares of f32 differences are exact).
         let reach = f64::from(STEP_REACH_M).max(f64::from(self.part.range[i0]) * self.reach_per_m);
         let reach2 = reach * reach;
-        for j in 1..=(skip + k) as isize {
+        for j in 1..=max as isize {
             let i = self.ring[(pos as isize + dir * j).rem_euclid(n) as usize] as usize;
             let q = &self.points[i];
             if i == i0 || ang(self.part.azimuth[i], self.part.azimuth[i0]) > self.win {
-                return false;
+                break;
             }
             let (dx, dy) = (f64::from(q.x - o.x), f64::from(q.y - o.y));
             if dx * dx + dy * dy > reach2 {
-                return false;
+                break;
             }
-            if j as usize > skip {
-                out.push(i);
-            }
+            out.push(i);
         }
-        true
+        out.len()
     }
 }
 
@@ -348,16 +346,15 @@ fn ring_steps(
         ];
         if f64::from(height[i]) <= p.max_height_m && (may[0] || may[1]) {
             for (dir, _) in [(-1isize, may[0]), (1, may[1])].into_iter().filter(|d| d.1) {
-                if !view.side(pos, -dir, 0, k - 1, &mut top) {
+                if view.side(pos, -dir, k - 1, &mut top) < k - 1 {
                     continue;
                 }
                 top.push(i);
                 let (h_top, s_top) = median_spread(height, &top, &mut buf);
-                for skip in 0..=p.ring_step_face_points {
-                    if !view.side(pos, dir, skip, k, &mut road) {
-                        break;
-                    }
-                    let (h_road, s_road) = median_spread(height, &road, &mut buf);
+                // The road side after `skip` face points: `k` of the points gathered once.
+                let m = view.side(pos, dir, p.ring_step_face_points + k, &mut road);
+                for skip in (0..=p.ring_step_face_points).take_while(|&skip| skip + k <= m) {
+                    let (h_road, s_road) = median_spread(height, &road[skip..skip + k], &mut buf);
                     let d = h_top - h_road;
                     if d >= p.ring_step_m
                         && h_road.abs() <= p.ring_step_road_tol_m
