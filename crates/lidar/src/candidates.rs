@@ -33,7 +33,7 @@ use crate::polar::{OUTSIDE, Partition, PolarGrid, floor_i32};
 /// | `tall_radius_m` | 0.5 | … within one cell of this size |
 /// | `ring_step_m` | 0.05 | ring step: the raised side at least this above the road side (0 = off) |
 /// | `ring_step_points` | 3 | … points on each side, whose median heights are compared |
-/// | `ring_step_face_points` | 2 | … at most this many points (on the curb face) between the sides |
+/// | `ring_step_face_points` | 4 | … at most this many points (on the curb face) between the sides |
 /// | `ring_step_flat_m` | 0.05 | … each side flat within this (a curb top, not a slope or a wall) |
 /// | `ring_step_road_tol_m` | 0.10 | … the road side within this of the road model |
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -97,7 +97,7 @@ impl Default for CandidateParams {
             tall_radius_m: 0.5,
             ring_step_m: 0.05,
             ring_step_points: 3,
-            ring_step_face_points: 2,
+            ring_step_face_points: 4,
             ring_step_flat_m: 0.05,
             ring_step_road_tol_m: 0.10,
         }
@@ -668,6 +668,37 @@ mod tests {
         assert_eq!(steps.len(), 2, "{steps:?}");
         assert!(steps.iter().all(|&i| raised(i)), "{steps:?}");
         assert!(steps.contains(&(n / 2)), "{steps:?}");
+    }
+
+    #[test]
+    fn a_grazing_beams_returns_from_the_curb_face_are_skipped() {
+        // A 24 cm curb on the left half whose face a grazing beam hits 6 times on the way up
+        // (3.5, 7, …, 21 cm). With up to 2 face points skipped, no road side is both flat and
+        // on the road; the default skips 4, and the step is found on the face's top return.
+        let n = 2000;
+        let face = [0.035, 0.07, 0.105, 0.14, 0.175, 0.21];
+        let pts = ring_of(n, |az| {
+            let k = ((az + std::f64::consts::PI) / std::f64::consts::TAU * n as f64) as usize;
+            let h = match k.checked_sub(n / 2) {
+                None => 0.0,
+                Some(j) if j < face.len() => face[j],
+                Some(_) => 0.24,
+            };
+            -1.73 + h
+        });
+        let p = CandidateParams::default();
+        assert_eq!(p.ring_step_face_points, 4);
+        let (steps, _) = steps_of(&pts, -1.73, &p);
+        assert!(steps.contains(&(n / 2 + 5)), "{steps:?}");
+        let two = CandidateParams {
+            ring_step_face_points: 2,
+            ..p
+        };
+        let (steps, _) = steps_of(&pts, -1.73, &two);
+        assert!(
+            !steps.iter().any(|&i| (n / 2..n / 2 + 8).contains(&i)),
+            "{steps:?}"
+        );
     }
 
     #[test]
