@@ -231,7 +231,7 @@ fn ang(a: f32, b: f32) -> f64 {
 }
 
 /// A ring step's sides reach at most this far from the point tested (horizontally), metres,
-/// or farther where the ring's returns are farther apart ([`RingView::reach_per_m`]).
+/// or farther at long range ([`ring_step_reach_per_m`]).
 const STEP_REACH_M: f32 = 0.8;
 
 /// One ring sorted by azimuth (`ring`: indices into the scan), with what a ring-step side needs
@@ -242,9 +242,8 @@ struct RingView<'a> {
     part: &'a Partition,
     /// Azimuth window, radians.
     win: f64,
-    /// The sides reach at least this far per metre of the tested point's range: the cluster
-    /// gap θ_thr (radians), which spans several azimuth steps of the sensor, so a sparse
-    /// sensor's side of consecutive returns still fits at long range.
+    /// The sides reach at least this far per metre of the tested point's range (see
+    /// [`ring_step_reach_per_m`]).
     reach_per_m: f64,
 }
 
@@ -276,6 +275,19 @@ impl RingView<'_> {
     }
 }
 
+/// How far a ring step's sides reach per metre of range, beyond [`STEP_REACH_M`]: the radial
+/// jump of the highest curb the selector takes (h_thr). A beam that meets the road at range r
+/// lands h_thr·r/h nearer on such a curb's top (`h`: the mount height, metres), so the raised
+/// side of a curb seen at a grazing angle lies that far from its road side. (This also spans
+/// the returns of the sparsest sensor: h_thr/h is 0.13 at 1.8 m, its azimuth steps 0.006.)
+pub fn ring_step_reach_per_m(p: &CandidateParams, mount_height_m: f64) -> f64 {
+    if mount_height_m > 0.0 {
+        p.max_height_m / mount_height_m
+    } else {
+        0.0
+    }
+}
+
 /// Median and spread (largest minus smallest) of the heights of `idx`, metres.
 fn median_spread(height: &[f32], idx: &[usize], buf: &mut Vec<f32>) -> (f64, f64) {
     buf.clear();
@@ -296,6 +308,7 @@ fn ring_steps(
     height: &[f32],
     p: &CandidateParams,
     win: f64,
+    reach_per_m: f64,
 ) -> Vec<usize> {
     let k = p.ring_step_points.max(1);
     let n = ring.len();
@@ -308,7 +321,7 @@ fn ring_steps(
         points,
         part,
         win,
-        reach_per_m: p.cluster_gap_deg.to_radians(),
+        reach_per_m,
     };
     let (mut road, mut top, mut buf) = (Vec::new(), Vec::with_capacity(k), Vec::new());
     // Of the positions in a row that pass, the largest step, and of equal ones the fewest face
@@ -385,7 +398,8 @@ fn ring_steps(
     found
 }
 
-/// Select curb points from a labelled scan (`height` above road and `obstacle` flag per point).
+/// Select curb points from a labelled scan (`height` above road and `obstacle` flag per point)
+/// of a sensor `mount_height_m` above the road.
 pub fn select(
     points: &[Point],
     part: &Partition,
@@ -393,8 +407,10 @@ pub fn select(
     height: &[f32],
     obstacle: &[bool],
     p: &CandidateParams,
+    mount_height_m: f64,
 ) -> Vec<CurbPoint> {
     let free = free_range(grid, part, height, obstacle, p);
+    let reach_per_m = ring_step_reach_per_m(p, mount_height_m);
     let n_rings = points
         .iter()
         .filter(|q| q.ring != NO_RING)
@@ -426,7 +442,7 @@ pub fn select(
         ring.extend(keyed.iter().map(|&k| k as u32));
         let mut picked = label_boundaries(ring, points, part, height, obstacle, p, &mut gaps);
         let labelled = picked.len();
-        for pos in ring_steps(ring, points, part, height, p, win) {
+        for pos in ring_steps(ring, points, part, height, p, win, reach_per_m) {
             if !picked[..labelled].contains(&pos) {
                 picked.push(pos);
             }
@@ -546,29 +562,29 @@ fn label_boundaries(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::pipeline::DetectParams;
-    use crate::sensor::SensorKind;
 
     /// One ring of `n` returns 5 m around the sensor (x forward, y left), at heights `z(az)`.
     fn ring_of(n: usize, z: impl Fn(f64) -> f64) -> Vec<Point> {
-        ring_at(n, 5.0, z)
-    }
-
-    /// One ring of `n` returns `radius` metres around the sensor, at heights `z(az)`.
-    fn ring_at(n: usize, radius: f64, z: impl Fn(f64) -> f64) -> Vec<Point> {
         (0..n)
             .map(|k| {
                 let az =
                     -std::f64::consts::PI + (k as f64 + 0.5) * std::f64::consts::TAU / n as f64;
                 Point {
-                    x: (radius * az.cos()) as f32,
-                    y: (radius * az.sin()) as f32,
+                    x: (5.0 * az.cos()) as f32,
+                    y: (5.0 * az.sin()) as f32,
                     z: z(az) as f32,
                     intensity: 0.0,
                     ring: 0,
                 }
             })
             .collect()
+    }
+
+    /// The test rings' sensor height above their road, metres.
+    const MOUNT_M: f64 = 1.73;
+
+    fn reach(p: &CandidateParams) -> f64 {
+        ring_step_reach_per_m(p, MOUNT_M)
     }
 
     fn steps_of(points: &[Point], model: f32, p: &CandidateParams) -> (Vec<usize>, Vec<CurbPoint>) {
@@ -578,9 +594,12 @@ mod tests {
         let obstacle: Vec<bool> = height.iter().map(|&h| h > 0.035).collect();
         let ring: Vec<u32> = (0..points.len() as u32).collect();
         let win = p.road_window_deg.to_radians();
-        let steps = ring_steps(&ring, points, &part, &height, p, win);
+        let steps = ring_steps(&ring, points, &part, &height, p, win, reach(p));
         let idx = steps.iter().map(|&pos| ring[pos] as usize).collect();
-        (idx, select(points, &part, &grid, &height, &obstacle, p))
+        (
+            idx,
+            select(points, &part, &grid, &height, &obstacle, p, MOUNT_M),
+        )
     }
 
     #[test]
@@ -649,25 +668,43 @@ mod tests {
     }
 
     #[test]
-    fn a_sparse_sensors_ring_step_at_long_range_is_found_with_its_cluster_gap() {
-        // An Ouster's 0.35° steps at 70 m put returns 0.43 m apart: a side of 3 reaches 1.3 m,
-        // beyond 0.8 m and beyond the HDL-64E's 1° cluster gap at that range (1.2 m). The
-        // cluster gap for the Ouster (6 steps, 2.1°) lets its sides reach 2.6 m there.
-        let n = (360.0 / SensorKind::Os64.azimuth_step_deg()).round() as usize;
-        let pts = ring_at(n, 70.0, |az| if az >= 0.0 { -1.61 } else { -1.73 });
-        let hdl = CandidateParams::default();
-        let (steps, _) = steps_of(&pts, -1.73, &hdl);
-        assert!(steps.is_empty(), "{steps:?}");
-        let os = DetectParams::default()
-            .for_sensor(SensorKind::Os64)
-            .candidates;
-        assert!(os.cluster_gap_deg > 2.0, "{}", os.cluster_gap_deg);
-        let (steps, _) = steps_of(&pts, -1.73, &os);
-        // Both edges of the raised half, each at its first raised point.
-        let raised = |i: usize| (pts[i].z + 1.61).abs() < 1e-6;
-        assert_eq!(steps.len(), 2, "{steps:?}");
-        assert!(steps.iter().all(|&i| raised(i)), "{steps:?}");
+    fn a_curb_seen_at_a_grazing_angle_is_found_across_its_radial_jump() {
+        // A ring meeting the road at 20 m from 1.73 m up: on the 12 cm sidewalk of the left
+        // half it lands 0.12 · 20 / 1.73 = 1.39 m nearer, so across the edge the ring jumps
+        // farther than 0.8 m. The reach for the highest curb the selector takes (h_thr = 24 cm,
+        // 2.8 m at 20 m) spans it.
+        let n = 2000;
+        let pts: Vec<Point> = (0..n)
+            .map(|k| {
+                let az =
+                    -std::f64::consts::PI + (k as f64 + 0.5) * std::f64::consts::TAU / n as f64;
+                let (r, z) = if az >= 0.0 {
+                    (20.0 - 0.12 * 20.0 / MOUNT_M, -MOUNT_M + 0.12)
+                } else {
+                    (20.0, -MOUNT_M)
+                };
+                Point {
+                    x: (r * az.cos()) as f32,
+                    y: (r * az.sin()) as f32,
+                    z: z as f32,
+                    intensity: 0.0,
+                    ring: 0,
+                }
+            })
+            .collect();
+        let p = CandidateParams::default();
+        assert!((reach(&p) * 20.0 - 0.24 * 20.0 / MOUNT_M).abs() < 1e-12);
+        let (steps, _) = steps_of(&pts, -MOUNT_M as f32, &p);
         assert!(steps.contains(&(n / 2)), "{steps:?}");
+        // Within 0.8 m alone, no road side fits beside the edge.
+        let grid = PolarGrid::default();
+        let part = Partition::new(&grid, &pts);
+        let height: Vec<f32> = pts.iter().map(|q| q.z + MOUNT_M as f32).collect();
+        let ring: Vec<u32> = (0..n as u32).collect();
+        let win = p.road_window_deg.to_radians();
+        let near = ring_steps(&ring, &pts, &part, &height, &p, win, 0.0);
+        assert!(!near.contains(&(n / 2)), "{near:?}");
+        assert_eq!(ring_step_reach_per_m(&p, 0.0), 0.0);
     }
 
     #[test]

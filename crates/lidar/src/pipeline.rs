@@ -323,7 +323,15 @@ pub fn detect_on_slope(
     };
     let t = p.profile.obstacle_height_m as f32;
     let obstacle: Vec<bool> = height_above.iter().map(|&h| h > t).collect();
-    let curbs = candidates::select(points, &part, grid, &height_above, &obstacle, &p.candidates);
+    let curbs = candidates::select(
+        points,
+        &part,
+        grid,
+        &height_above,
+        &obstacle,
+        &p.candidates,
+        p.profile.mount_height_m,
+    );
     Detection {
         height_above,
         obstacle,
