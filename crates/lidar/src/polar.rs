@@ -20,6 +20,27 @@ pub fn floor_i32(v: f32) -> i32 {
 /// cost. The argument is reduced to |t| ≤ tan(π/8) and atan(t)/t is a degree-7 polynomial in
 /// t² (relative error below 1e-12), all in f64.
 pub fn atan2(y: f32, x: f32) -> f32 {
+    if is_regular(y, x) {
+        atan2_regular(y, x)
+    } else {
+        // Zeros, infinities and NaN: libm's conventions.
+        y.atan2(x)
+    }
+}
+
+/// Whether [`atan2_regular`] serves (`y`, `x`): the larger magnitude is finite and not zero.
+#[inline(always)]
+fn is_regular(y: f32, x: f32) -> bool {
+    let (ax, ay) = (f64::from(x).abs(), f64::from(y).abs());
+    let den = if ay > ax { ay } else { ax };
+    den > 0.0 && den.is_finite()
+}
+
+/// [`atan2`] where [`is_regular`] holds, written without branches (selects only), so that a
+/// loop over many points runs it in vector lanes: every operation is the same IEEE operation
+/// as in one lane, so the values are the same bit for bit.
+#[inline(always)]
+fn atan2_regular(y: f32, x: f32) -> f32 {
     use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
     const TAN_PI_8: f64 = 0.414_213_562_373_095_1;
     const C: [f64; 8] = [
@@ -34,33 +55,47 @@ pub fn atan2(y: f32, x: f32) -> f32 {
     ];
     let (yd, xd) = (f64::from(y), f64::from(x));
     let (ax, ay) = (xd.abs(), yd.abs());
-    let (num, den) = if ay > ax { (ax, ay) } else { (ay, ax) };
-    if !(den > 0.0 && den.is_finite()) {
-        // Zeros, infinities and NaN: libm's conventions.
-        return y.atan2(x);
-    }
+    let steep = ay > ax;
+    let (num, den) = if steep { (ax, ay) } else { (ay, ax) };
     let t = num / den;
-    let (u, base) = if t > TAN_PI_8 {
-        ((t - 1.0) / (t + 1.0), FRAC_PI_4)
-    } else {
-        (t, 0.0)
-    };
+    let big = t > TAN_PI_8;
+    let reduced = (t - 1.0) / (t + 1.0);
+    let u = if big { reduced } else { t };
+    let base = if big { FRAC_PI_4 } else { 0.0 };
     let s = u * u;
     let mut poly = C[7];
     for &c in C[..7].iter().rev() {
         poly = poly * s + c;
     }
     let mut a = base + u * poly;
-    if ay > ax {
-        a = FRAC_PI_2 - a;
-    }
-    if xd < 0.0 {
-        a = PI - a;
-    }
-    if y.is_sign_negative() {
-        a = -a;
-    }
+    a = if steep { FRAC_PI_2 - a } else { a };
+    a = if xd < 0.0 { PI - a } else { a };
+    a = if y.is_sign_negative() { -a } else { a };
     a as f32
+}
+
+/// Horizontal range and azimuth ([`atan2`]) of every point, appended to `range` and
+/// `azimuth`: one pass without branches that the compiler runs in vector lanes (built for
+/// this machine's vector units, chosen at run time), then [`atan2`]'s special cases mended.
+fn range_azimuth(points: &[Point], range: &mut Vec<f32>, azimuth: &mut Vec<f32>) {
+    range.clear();
+    azimuth.clear();
+    range.resize(points.len(), 0.0);
+    azimuth.resize(points.len(), 0.0);
+    range_azimuth_lanes(points, range, azimuth);
+    for (q, a) in points.iter().zip(azimuth.iter_mut()) {
+        if !is_regular(q.y, q.x) {
+            *a = q.y.atan2(q.x);
+        }
+    }
+}
+
+#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2", "aarch64+neon"))]
+fn range_azimuth_lanes(points: &[Point], range: &mut [f32], azimuth: &mut [f32]) {
+    for ((q, r), a) in points.iter().zip(range.iter_mut()).zip(azimuth.iter_mut()) {
+        *r = (q.x * q.x + q.y * q.y).sqrt();
+        *a = atan2_regular(q.y, q.x);
+    }
 }
 
 /// Sector id for points outside the grid.
@@ -222,19 +257,17 @@ impl Partition {
         let nr = grid.n_radial();
         let radial = RadialIndex::new(grid);
         let mut p = Partition {
-            range: Vec::with_capacity(n),
-            azimuth: Vec::with_capacity(n),
+            range: Vec::new(),
+            azimuth: Vec::new(),
             sector: Vec::with_capacity(n),
             lowest: vec![OUTSIDE; grid.n_sectors()],
         };
+        range_azimuth(points, &mut p.range, &mut p.azimuth);
         // The height of each sector's lowest point so far, beside its index (no read back
         // into the scan per point).
         let mut low_z = vec![f32::INFINITY; grid.n_sectors()];
         for (i, pt) in points.iter().enumerate() {
-            let r = (pt.x * pt.x + pt.y * pt.y).sqrt();
-            let az = atan2(pt.y, pt.x);
-            p.range.push(r);
-            p.azimuth.push(az);
+            let (r, az) = (p.range[i], p.azimuth[i]);
             let below = floor.is_some_and(|f| pt.z < f.base_m - f.per_m * r);
             let s = match radial.of(r) {
                 Some(k) if !below => (grid.segment_of(az) * nr + k) as u32,
@@ -380,6 +413,40 @@ mod tests {
             atan2(f32::INFINITY, f32::INFINITY),
             f32::INFINITY.atan2(f32::INFINITY)
         );
+        // The many-point pass (vector lanes where the machine has them) gives the same ranges
+        // and azimuths bit for bit, special cases included (a NaN as a NaN).
+        cases.extend([
+            (f32::NAN, 1.0),
+            (1.0, f32::NAN),
+            (f32::INFINITY, 2.0),
+            (-3.0, f32::NEG_INFINITY),
+            (f32::INFINITY, f32::INFINITY),
+            (f32::MAX, f32::MAX),
+        ]);
+        let pts: Vec<Point> = cases
+            .iter()
+            .map(|&(y, x)| Point {
+                x,
+                y,
+                z: 0.0,
+                intensity: 0.0,
+                ring: 0,
+            })
+            .collect();
+        let (mut range, mut azimuth) = (vec![1.0], Vec::new());
+        range_azimuth(&pts, &mut range, &mut azimuth);
+        assert_eq!((range.len(), azimuth.len()), (pts.len(), pts.len()));
+        let same = |a: f32, b: f32| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
+        for (k, q) in pts.iter().enumerate() {
+            let r = (q.x * q.x + q.y * q.y).sqrt();
+            assert!(same(range[k], r), "range of ({}, {})", q.x, q.y);
+            assert!(
+                same(azimuth[k], atan2(q.y, q.x)),
+                "azimuth of ({}, {})",
+                q.x,
+                q.y
+            );
+        }
     }
 
     #[test]
