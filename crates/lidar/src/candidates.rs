@@ -280,7 +280,7 @@ impl RingView<'_> {
 /// lands h_thr·r/h nearer on such a curb's top (`h`: the mount height, metres), so the raised
 /// side of a curb seen at a grazing angle lies that far from its road side. (This also spans
 /// the returns of the sparsest sensor: h_thr/h is 0.13 at 1.8 m, its azimuth steps 0.006.)
-pub fn ring_step_reach_per_m(p: &CandidateParams, mount_height_m: f64) -> f64 {
+fn ring_step_reach_per_m(p: &CandidateParams, mount_height_m: f64) -> f64 {
     if mount_height_m > 0.0 {
         p.max_height_m / mount_height_m
     } else {
@@ -587,17 +587,30 @@ mod tests {
         ring_step_reach_per_m(p, MOUNT_M)
     }
 
+    /// The ring steps of one ring (the points in order, the road model at `model`) whose
+    /// sides reach `reach_per_m` per metre of range beyond 0.8 m, as point indices.
+    fn steps_reaching(
+        points: &[Point],
+        model: f32,
+        p: &CandidateParams,
+        reach_per_m: f64,
+    ) -> Vec<usize> {
+        let part = Partition::new(&PolarGrid::default(), points);
+        let height: Vec<f32> = points.iter().map(|q| q.z - model).collect();
+        let ring: Vec<u32> = (0..points.len() as u32).collect();
+        let win = p.road_window_deg.to_radians();
+        ring_steps(&ring, points, &part, &height, p, win, reach_per_m)
+    }
+
     fn steps_of(points: &[Point], model: f32, p: &CandidateParams) -> (Vec<usize>, Vec<CurbPoint>) {
         let grid = PolarGrid::default();
         let part = Partition::new(&grid, points);
         let height: Vec<f32> = points.iter().map(|q| q.z - model).collect();
         let obstacle: Vec<bool> = height.iter().map(|&h| h > 0.035).collect();
-        let ring: Vec<u32> = (0..points.len() as u32).collect();
-        let win = p.road_window_deg.to_radians();
-        let steps = ring_steps(&ring, points, &part, &height, p, win, reach(p));
-        let idx = steps.iter().map(|&pos| ring[pos] as usize).collect();
+        // The ring is the points in order: positions are point indices.
+        let steps = steps_reaching(points, model, p, reach(p));
         (
-            idx,
+            steps,
             select(points, &part, &grid, &height, &obstacle, p, MOUNT_M),
         )
     }
@@ -697,12 +710,7 @@ mod tests {
         let (steps, _) = steps_of(&pts, -MOUNT_M as f32, &p);
         assert!(steps.contains(&(n / 2)), "{steps:?}");
         // Within 0.8 m alone, no road side fits beside the edge.
-        let grid = PolarGrid::default();
-        let part = Partition::new(&grid, &pts);
-        let height: Vec<f32> = pts.iter().map(|q| q.z + MOUNT_M as f32).collect();
-        let ring: Vec<u32> = (0..n as u32).collect();
-        let win = p.road_window_deg.to_radians();
-        let near = ring_steps(&ring, &pts, &part, &height, &p, win, 0.0);
+        let near = steps_reaching(&pts, -MOUNT_M as f32, &p, 0.0);
         assert!(!near.contains(&(n / 2)), "{near:?}");
         assert_eq!(ring_step_reach_per_m(&p, 0.0), 0.0);
     }

@@ -74,22 +74,21 @@ fn atan2_regular(y: f32, x: f32) -> f32 {
     a as f32
 }
 
-/// Horizontal range and azimuth ([`atan2`]) of every point, appended to `range` and
-/// `azimuth`: one pass without branches that the compiler runs in vector lanes (built for
-/// this machine's vector units, chosen at run time), then [`atan2`]'s special cases mended.
-fn range_azimuth(points: &[Point], range: &mut Vec<f32>, azimuth: &mut Vec<f32>) {
-    range.clear();
-    azimuth.clear();
-    range.resize(points.len(), 0.0);
-    azimuth.resize(points.len(), 0.0);
-    range_azimuth_lanes(points, range, azimuth);
+/// Horizontal range (metres) and azimuth ([`atan2`], radians) of every point: one pass
+/// without branches that the compiler runs in vector lanes (built for this machine's vector
+/// units, chosen at run time), then [`atan2`]'s special cases mended.
+fn range_azimuth(points: &[Point]) -> (Vec<f32>, Vec<f32>) {
+    let (mut range, mut azimuth) = (vec![0.0; points.len()], vec![0.0; points.len()]);
+    range_azimuth_lanes(points, &mut range, &mut azimuth);
     for (q, a) in points.iter().zip(azimuth.iter_mut()) {
         if !is_regular(q.y, q.x) {
             *a = q.y.atan2(q.x);
         }
     }
+    (range, azimuth)
 }
 
+/// The branch-free pass of [`range_azimuth`].
 #[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2", "aarch64+neon"))]
 fn range_azimuth_lanes(points: &[Point], range: &mut [f32], azimuth: &mut [f32]) {
     for ((q, r), a) in points.iter().zip(range.iter_mut()).zip(azimuth.iter_mut()) {
@@ -256,13 +255,13 @@ impl Partition {
         let n = points.len();
         let nr = grid.n_radial();
         let radial = RadialIndex::new(grid);
+        let (range, azimuth) = range_azimuth(points);
         let mut p = Partition {
-            range: Vec::new(),
-            azimuth: Vec::new(),
+            range,
+            azimuth,
             sector: Vec::with_capacity(n),
             lowest: vec![OUTSIDE; grid.n_sectors()],
         };
-        range_azimuth(points, &mut p.range, &mut p.azimuth);
         // The height of each sector's lowest point so far, beside its index (no read back
         // into the scan per point).
         let mut low_z = vec![f32::INFINITY; grid.n_sectors()];
@@ -433,8 +432,7 @@ mod tests {
                 ring: 0,
             })
             .collect();
-        let (mut range, mut azimuth) = (vec![1.0], Vec::new());
-        range_azimuth(&pts, &mut range, &mut azimuth);
+        let (range, azimuth) = range_azimuth(&pts);
         assert_eq!((range.len(), azimuth.len()), (pts.len(), pts.len()));
         let same = |a: f32, b: f32| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
         for (k, q) in pts.iter().enumerate() {
