@@ -339,14 +339,8 @@ fn ring_steps(
         .map(|&i| height[i as usize])
         .collect();
     // The highest of every k heights from position j on, the lowest of every `reach`.
-    let top_max: Vec<f32> = hr
-        .windows(k)
-        .map(|w| w.iter().fold(f32::MIN, |a, &b| a.max(b)))
-        .collect();
-    let low_min: Vec<f32> = hr
-        .windows(reach)
-        .map(|w| w.iter().fold(f32::MAX, |a, &b| a.min(b)))
-        .collect();
+    let top_max = window_extreme(&hr, k, f32::max);
+    let low_min = window_extreme(&hr, reach, f32::min);
     let may_step = |top: f32, low: f32| f64::from(top) - f64::from(low) >= p.ring_step_m;
     for (pos, &i) in ring.iter().enumerate() {
         let i = i as usize;
@@ -396,6 +390,30 @@ fn ring_steps(
         found.push(b);
     }
     found
+}
+
+/// `f` (`f32::max` or `f32::min`) of every `w` consecutive values from each position on:
+/// `v.len() − w + 1` values (none when `w` is 0 or longer than `v`). Each window is covered by
+/// two overlapping windows of the largest power of two within it, built in `log₂ w` passes over
+/// neighbouring pairs that run in vector lanes. `f32::max` and `f32::min` skip NaN, so a window
+/// is the extreme of its numbers (NaN only when it holds nothing else).
+fn window_extreme(v: &[f32], w: usize, f: impl Fn(f32, f32) -> f32 + Copy) -> Vec<f32> {
+    if w == 0 || w > v.len() {
+        return Vec::new();
+    }
+    let mut cur = v.to_vec();
+    let mut span = 1;
+    while 2 * span <= w {
+        cur = cur
+            .iter()
+            .zip(&cur[span..])
+            .map(|(&a, &b)| f(a, b))
+            .collect();
+        span *= 2;
+    }
+    let n = v.len() - w + 1;
+    let (a, b) = (&cur[..n], &cur[w - span..][..n]);
+    a.iter().zip(b).map(|(&x, &y)| f(x, y)).collect()
 }
 
 /// Select curb points from a labelled scan (`height` above road and `obstacle` flag per point)
@@ -646,6 +664,33 @@ mod tests {
         };
         let (steps, curbs) = steps_of(&pts, -1.65, &off);
         assert!(steps.is_empty() && curbs.is_empty(), "{steps:?} {curbs:?}");
+    }
+
+    #[test]
+    fn window_extremes_are_those_of_every_window() {
+        let v: Vec<f32> = (0..37u32)
+            .map(|i| ((i * 7919) % 23) as f32 - 11.0)
+            .collect();
+        for w in 0..=v.len() + 1 {
+            let fold = |init: f32, f: fn(f32, f32) -> f32| -> Vec<f32> {
+                if w == 0 || w > v.len() {
+                    return Vec::new();
+                }
+                v.windows(w)
+                    .map(|s| s.iter().fold(init, |a, &b| f(a, b)))
+                    .collect()
+            };
+            assert_eq!(
+                window_extreme(&v, w, f32::max),
+                fold(f32::MIN, f32::max),
+                "max, {w}"
+            );
+            assert_eq!(
+                window_extreme(&v, w, f32::min),
+                fold(f32::MAX, f32::min),
+                "min, {w}"
+            );
+        }
     }
 
     #[test]

@@ -174,13 +174,18 @@ impl RoadModel {
     /// points ([`ProfilePieces::at`] gives what [`RoadModel::height_in`] gives).
     pub fn pieces(&self) -> ProfilePieces {
         let nr = self.grid.n_radial();
-        let mut pieces = Vec::with_capacity(self.grid.azimuth_bins * (nr + 1));
+        let mut sectors = Vec::with_capacity(self.grid.azimuth_bins * nr);
         for seg in 0..self.grid.azimuth_bins {
             let h = &self.height[seg * nr..(seg + 1) * nr];
-            pieces.extend((0..=nr).map(|j| Piece::interval(&self.grid, h, j)));
+            let pieces: Vec<Piece> = (0..=nr)
+                .map(|j| Piece::interval(&self.grid, h, j))
+                .collect();
+            sectors.extend((0..nr).map(|k| SectorPieces {
+                centre: self.grid.centre(k),
+                pieces: [pieces[k], pieces[k + 1]],
+            }));
         }
-        let centre = (0..nr).map(|n| self.grid.centre(n)).collect();
-        ProfilePieces { nr, centre, pieces }
+        ProfilePieces { sectors }
     }
 }
 
@@ -234,17 +239,25 @@ impl Piece {
 /// height under many points.
 #[derive(Debug, Clone)]
 pub struct ProfilePieces {
-    nr: usize,
-    centre: Vec<f64>,
-    pieces: Vec<Piece>,
+    /// By sector id: no division by the radial count for each point.
+    sectors: Vec<SectorPieces>,
+}
+
+/// The two pieces a sector's points can fall on: the one ending at its centre and the one
+/// starting there.
+#[derive(Debug, Clone, Copy)]
+struct SectorPieces {
+    /// The sector's centre radius, metres.
+    centre: f64,
+    pieces: [Piece; 2],
 }
 
 impl ProfilePieces {
     /// Road height at range `r` (metres) of a point in `sector` (`segment * n_radial +
     /// radial`), as [`RoadModel::height_in`].
     pub fn at(&self, sector: usize, r: f32) -> f32 {
-        let (seg, k) = (sector / self.nr, sector % self.nr);
-        self.pieces[seg * (self.nr + 1) + Piece::index(k, r, self.centre[k])].at(r)
+        let s = &self.sectors[sector];
+        s.pieces[Piece::index(0, r, s.centre)].at(r)
     }
 }
 
@@ -543,9 +556,10 @@ fn lift(points: &[Point], part: &Partition, p: &ProfileParams, height: &mut [f32
         }
         let seg = s as usize / nr;
         let e = q.z - pieces.at(s as usize, part.range[i]);
-        let b = ((e - LO) / STEP).floor();
-        if b >= 0.0 && (b as usize) < BINS {
-            hist[seg * BINS + b as usize] += 1;
+        // The bin ⌊v⌋ when 0 ≤ v < BINS (NaN in none), by truncation: no libm `floorf` call.
+        let v = (e - LO) / STEP;
+        if v >= 0.0 && v < BINS as f32 {
+            hist[seg * BINS + v as usize] += 1;
         }
     }
     for seg in 0..na {
