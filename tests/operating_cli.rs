@@ -283,3 +283,75 @@ fn a_ground_profile_leddar_input_travels_with_the_model() {
         "{err}"
     );
 }
+
+#[test]
+fn a_per_frame_standardized_camera_input_travels_with_the_model_and_ignores_exposure() {
+    let tmp = tempdir();
+    let dir = tmp.path();
+    let data = simulated(dir, 40, 6);
+    let d = data.display().to_string();
+    let cfg = TINY.replace(
+        "[model]\n",
+        "[preprocess.image]\nper_frame = true\n\n[model]\nbranches = \"camera\"\n",
+    );
+    train(dir, &cfg, &d, "s", &[]);
+    let side = json(&dir.join("runs/train/s/model.json"));
+    assert_eq!(side["image_preprocessing"]["per_frame"], true, "{side}");
+    let mut reports = Vec::new();
+    for model in ["runs/train/s/weights/best", "runs/train/s/best.onnx"] {
+        reports.push(val_json(dir, model, &d, &[]).0["confusion"].clone());
+    }
+    assert_eq!(reports[0], reports[1]);
+    // One frame at half its exposure, and the same frame at twice that plus an offset: the
+    // device feeds the network the same input for both.
+    let gray = match image::open(data.join("images/000000.png")) {
+        Ok(i) => i.to_luma8(),
+        Err(e) => panic!("simulated image: {e}"),
+    };
+    let dim = image::GrayImage::from_fn(gray.width(), gray.height(), |x, y| {
+        image::Luma([gray.get_pixel(x, y)[0] / 2])
+    });
+    let bright = image::GrayImage::from_fn(gray.width(), gray.height(), |x, y| {
+        image::Luma([dim.get_pixel(x, y)[0] * 2 + 10])
+    });
+    let mut inputs = Vec::new();
+    for (name, img) in [("dim", &dim), ("bright", &bright)] {
+        let path = dir.join(format!("{name}.png"));
+        if let Err(e) = img.save(&path) {
+            panic!("{}: {e}", path.display());
+        }
+        let dump = dir.join(format!("{name}.json"));
+        let out = curbfuse_ok(
+            dir,
+            &[
+                "predict",
+                "--model",
+                "runs/train/s/best.onnx",
+                "--image",
+                &path.display().to_string(),
+                "--dump",
+                &dump.display().to_string(),
+            ],
+        );
+        assert!(out.contains("p_positive"), "{out}");
+        let values: Vec<f64> = json(&dump)["image"]
+            .as_array()
+            .map(|a| a.iter().filter_map(serde_json::Value::as_f64).collect())
+            .unwrap_or_default();
+        assert_eq!(values.len(), 225 * 225, "{name}");
+        inputs.push(values);
+    }
+    let n = inputs[0].len() as f64;
+    let mean = inputs[0].iter().sum::<f64>() / n;
+    let var = inputs[0].iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+    assert!(
+        mean.abs() < 1e-3 && (var - 1.0).abs() < 1e-3,
+        "mean {mean}, variance {var}"
+    );
+    let worst = inputs[0]
+        .iter()
+        .zip(&inputs[1])
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-4, "exposure changed the input by {worst}");
+}

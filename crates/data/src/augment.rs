@@ -43,6 +43,10 @@ pub struct AugmentConfig {
     pub brightness: f32,
     /// Largest relative contrast change (gain drawn in [1 − value, 1 + value]).
     pub contrast: f32,
+    /// Largest relative gamma change: each frame's values `v` in [0, 1] become `v^γ` with ln γ
+    /// drawn in ±ln(1 + value) (a camera's tone curve; 0 draws nothing, so the random streams
+    /// of runs without it are unchanged).
+    pub gamma: f32,
     /// Probability of a Gaussian blur.
     pub blur_prob: f32,
     /// Largest blur σ, pixels.
@@ -59,6 +63,7 @@ impl Default for AugmentConfig {
             shear_deg: 0.0,
             brightness: 0.2,
             contrast: 0.2,
+            gamma: 0.0,
             blur_prob: 0.2,
             blur_sigma_max: 1.5,
         }
@@ -91,6 +96,7 @@ impl AugmentConfig {
             ("shear_deg", self.shear_deg, 0.0, 45.0),
             ("brightness", self.brightness, 0.0, 1.0),
             ("contrast", self.contrast, 0.0, 1.0),
+            ("gamma", self.gamma, 0.0, 3.0),
             ("blur_prob", self.blur_prob, 0.0, 1.0),
             ("blur_sigma_max", self.blur_sigma_max, BLUR_SIGMA_MIN, 10.0),
         ];
@@ -124,6 +130,11 @@ impl AugmentConfig {
         let ty = sym(self.shift_frac) * n as f32;
         let bright = sym(self.brightness) * 255.0;
         let gain = 1.0 + sym(self.contrast);
+        let gamma = if self.gamma > 0.0 {
+            sym((1.0 + self.gamma).ln()).exp()
+        } else {
+            1.0
+        };
         let blur_draw: f32 = rng.random();
         let sigma_u: f32 = rng.random();
 
@@ -148,7 +159,12 @@ impl AugmentConfig {
 
         let mut lut = [0u8; 256];
         for (v, o) in lut.iter_mut().enumerate() {
-            let x = (v as f32 - 127.5) * gain + 127.5 + bright;
+            let x = ((v as f32 - 127.5) * gain + 127.5 + bright).clamp(0.0, 255.0);
+            let x = if gamma == 1.0 {
+                x
+            } else {
+                255.0 * (x / 255.0).powf(gamma)
+            };
             *o = x.round().clamp(0.0, 255.0) as u8;
         }
         for p in dst.iter_mut() {
@@ -266,6 +282,44 @@ mod tests {
         let mut dst = vec![0; src.len()];
         cfg.apply(&src, &mut dst, &mut ChaCha8Rng::seed_from_u64(1));
         assert_eq!(src, dst);
+    }
+
+    #[test]
+    fn gamma_bends_the_tones_but_keeps_black_and_their_order() {
+        let cfg = AugmentConfig {
+            rotation_deg: 0.0,
+            shift_frac: 0.0,
+            zoom: 0.0,
+            shear_deg: 0.0,
+            brightness: 0.0,
+            contrast: 0.0,
+            blur_prob: 0.0,
+            gamma: 1.0,
+            ..Default::default()
+        };
+        let src = frame();
+        let mut dst = vec![0; src.len()];
+        let mut bent = 0;
+        for seed in 0..8 {
+            cfg.apply(&src, &mut dst, &mut ChaCha8Rng::seed_from_u64(seed));
+            let mut map = [None::<u8>; 256];
+            for (&s, &d) in src.iter().zip(&dst) {
+                assert!(
+                    map[s as usize].is_none_or(|m| m == d),
+                    "one value, two outputs"
+                );
+                map[s as usize] = Some(d);
+            }
+            let seen: Vec<(usize, u8)> = (0..256).filter_map(|v| map[v].map(|d| (v, d))).collect();
+            assert_eq!(seen.first(), Some(&(0, 0)));
+            assert!(
+                seen.windows(2).all(|w| w[0].1 <= w[1].1),
+                "tones out of order"
+            );
+            // The mid tones move by more than a rounding step when γ is away from 1.
+            bent += usize::from(seen.iter().any(|&(v, d)| (v as i32 - d as i32).abs() > 8));
+        }
+        assert!(bent >= 4, "gamma left {} of 8 frames unbent", 8 - bent);
     }
 
     #[test]

@@ -5,6 +5,8 @@
 //! `round(0.299 R + 0.587 G + 0.114 B)` (ITU-R BT.601 luma) → resize to 225×225 with a
 //! triangle (bilinear) filter, aspect ratio not kept → [`GrayFrame`] (`u8`, what the cache
 //! stores) → `f32` value `(p / 255 − mean) / std` (defaults mean 0.5, std 0.5, so [−1, 1]).
+//! With `per_frame`, `mean` and `std` are the frame's own (over its 225·225 values scaled to
+//! [0, 1], the std at least 1/255), so the input is the same under any exposure or gain.
 //!
 //! Leddar, as ranges (the default): each channel distance `d` in metres, no echo →
 //! `no_echo_fill_m`; then `(min(d, clip_m) − offset_m) / scale_m`.
@@ -46,6 +48,10 @@ pub struct ImagePreprocess {
     pub mean: f32,
     /// Divisor after subtracting the mean (> 0).
     pub std: f32,
+    /// Standardize each frame by its own mean and standard deviation instead of `mean` and
+    /// `std` (an exposure or gain change of the camera then gives the same input).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub per_frame: bool,
 }
 
 impl Default for ImagePreprocess {
@@ -53,6 +59,7 @@ impl Default for ImagePreprocess {
         ImagePreprocess {
             mean: 0.5,
             std: 0.5,
+            per_frame: false,
         }
     }
 }
@@ -141,8 +148,13 @@ impl ImagePreprocess {
     /// one frame in the model's [N,1,225,225] input).
     pub fn normalize_into(&self, frame: &[u8], out: &mut [f32]) {
         debug_assert_eq!(frame.len(), out.len());
-        let a = 1.0 / (255.0 * self.std);
-        let b = -self.mean / self.std;
+        let (mean, std) = if self.per_frame {
+            frame_mean_std(frame)
+        } else {
+            (self.mean, self.std)
+        };
+        let a = 1.0 / (255.0 * std);
+        let b = -mean / std;
         for (o, &p) in out.iter_mut().zip(frame) {
             *o = p as f32 * a + b;
         }
@@ -154,6 +166,27 @@ impl ImagePreprocess {
         self.normalize_into(&frame.0, &mut out);
         out
     }
+}
+
+/// Smallest standard deviation a frame is divided by under `per_frame` (one gray level), so a
+/// frame of one value becomes zeros rather than infinities.
+const PER_FRAME_MIN_STD: f64 = 1.0 / 255.0;
+
+/// Mean and standard deviation of a gray frame's values scaled to [0, 1], the standard
+/// deviation at least [`PER_FRAME_MIN_STD`]; exact integer sums, so the result does not depend
+/// on the order of the pixels.
+fn frame_mean_std(frame: &[u8]) -> (f32, f32) {
+    if frame.is_empty() {
+        return (0.0, PER_FRAME_MIN_STD as f32);
+    }
+    let (s, s2) = frame.iter().fold((0u64, 0u64), |(s, s2), &p| {
+        (s + u64::from(p), s2 + u64::from(p) * u64::from(p))
+    });
+    let n = frame.len() as f64;
+    let mean = s as f64 / n;
+    let var = (s2 as f64 / n - mean * mean).max(0.0);
+    let std = (var.sqrt() / 255.0).max(PER_FRAME_MIN_STD);
+    ((mean / 255.0) as f32, std as f32)
 }
 
 impl LeddarPreprocess {
@@ -322,6 +355,44 @@ mod tests {
         assert!((out[0] + 1.0).abs() < 1e-6);
         assert!((out[1] - 1.0).abs() < 1e-6);
         assert!(out[2].abs() < 0.01);
+    }
+
+    #[test]
+    fn per_frame_standardization_ignores_exposure_and_gain() {
+        let p = ImagePreprocess {
+            per_frame: true,
+            ..ImagePreprocess::default()
+        };
+        let frame: Vec<u8> = (0..IMAGE_PIXELS)
+            .map(|i| (40 + (i * 7) % 61) as u8)
+            .collect();
+        let brighter: Vec<u8> = frame.iter().map(|&v| 2 * v + 10).collect();
+        let (mut a, mut b) = (vec![0.0f32; IMAGE_PIXELS], vec![0.0f32; IMAGE_PIXELS]);
+        p.normalize_into(&frame, &mut a);
+        p.normalize_into(&brighter, &mut b);
+        let n = IMAGE_PIXELS as f64;
+        let mean = a.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
+        let var = a
+            .iter()
+            .map(|&v| (f64::from(v) - mean).powi(2))
+            .sum::<f64>()
+            / n;
+        assert!(mean.abs() < 1e-4, "mean {mean}");
+        assert!((var - 1.0).abs() < 1e-4, "variance {var}");
+        let worst = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max);
+        assert!(worst < 1e-4, "exposure changed the input by {worst}");
+        // The fixed normalization does see the exposure.
+        let fixed = ImagePreprocess::default();
+        fixed.normalize_into(&frame, &mut a);
+        fixed.normalize_into(&brighter, &mut b);
+        assert!((a[0] - b[0]).abs() > 0.1);
+        // A frame of one value gives zeros, not infinities.
+        p.normalize_into(&vec![77u8; IMAGE_PIXELS], &mut a);
+        assert!(a.iter().all(|&v| v == 0.0));
     }
 
     #[test]
