@@ -203,6 +203,19 @@ fn fine_tuning_starts_from_the_weights_and_keeps_frozen_parts() {
         err.contains("architecture") && err.contains("head=32"),
         "{err}"
     );
+    // Other preprocessing, naming the key that differs.
+    let err = refused(
+        "pf",
+        &TINY.replace(
+            "[model]\n",
+            "[preprocess.image]\nper_frame = true\n\n[model]\n",
+        ),
+    );
+    assert!(err.contains("preprocess.image.per_frame"), "{err}");
+    // A refused start leaves no run directory behind.
+    for name in ["all", "wide", "pf"] {
+        assert!(!dir.join("runs/train").join(name).exists(), "{name}");
+    }
     // Freezing without weights is a config error.
     let c = dir.join("f.toml");
     write(&c, format!("{TINY}freeze = [\"camera\"]\n"));

@@ -1,6 +1,6 @@
 //! Camera augmentation on the 225×225 gray `u8` frame: one inverse-mapped affine warp (rotation,
-//! shift, zoom, shear; bilinear, edges replicated), then brightness/contrast through a lookup
-//! table, then an optional separable Gaussian blur. Seeded by the caller's RNG, so the same seed gives the
+//! shift, zoom, shear; bilinear, edges replicated), then brightness/contrast and gamma through
+//! one lookup table, then an optional separable Gaussian blur. Seeded by the caller's RNG, so the same seed gives the
 //! same frame. Leddar inputs are never augmented.
 //!
 //! | Name | Default | Purpose | Range |
@@ -12,6 +12,7 @@
 //! | `shear_deg` | 0 | horizontal shear in ±value, degrees | [0, 45] |
 //! | `brightness` | 0.2 | offset in ±value × 255 | [0, 1] |
 //! | `contrast` | 0.2 | gain about mid-gray in [1 − value, 1 + value] | [0, 1] |
+//! | `gamma` | 0 | tone curve `v^γ` on [0, 1] after brightness/contrast, ln γ in ±ln(1 + value); 0 = off | [0, 3] |
 //! | `blur_prob` | 0.2 | probability of a blur | [0, 1] |
 //! | `blur_sigma_max` | 1.5 | blur σ drawn in [0.3, value], pixels | [0.3, 10] |
 //!

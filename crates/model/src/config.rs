@@ -38,8 +38,8 @@
 //! | `train.target_recall` | none | choose the decision threshold on the val split that reaches this positive recall; it goes into the checkpoint and the export | (0, 1] |
 //! | `train.weights` | "" | start from this checkpoint's weights (fine-tuning a pre-trained model); "" = fresh weights | |
 //! | `train.freeze` | [] | parts kept fixed while fine-tuning: `camera`, `leddar`, `head` | |
-//! | `preprocess.*` | see `curb_data::Preprocess` | image/Leddar normalization | |
-//! | `augment.*` | see `curb_data::AugmentConfig` (on: ±2° rotation, ±2 % shift, ±3 % zoom, no shear, ±20 % brightness/contrast, blur p 0.2) | camera augmentation of training batches | |
+//! | `preprocess.*` | see `curb_data::Preprocess` (`preprocess.image.per_frame`: each frame by its own mean and std; `[preprocess.leddar.ground]`: the ground profile) | image/Leddar normalization | |
+//! | `augment.*` | see `curb_data::AugmentConfig` (on: ±2° rotation, ±2 % shift, ±3 % zoom, no shear, ±20 % brightness/contrast, no gamma, blur p 0.2) | camera augmentation of training batches | |
 //! | `[[curriculum]]` | none | stages: `name`, `epochs`, `include`/`exclude` tag filters | |
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -600,6 +600,23 @@ mod tests {
         }
         assert!(seen >= 3, "default, quick and paper configs");
         assert!(TrainConfig::load(&dir.join("default.toml")).is_ok());
+    }
+
+    #[test]
+    fn the_shipped_finetune_config_takes_the_shipped_pretrained_weights() {
+        // Fine-tuning refuses a checkpoint whose architecture or preprocessing differs from the
+        // config's: configs/finetune.toml must accept what configs/pretrain.toml trains.
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+        let load = |name: &str| match TrainConfig::load(&dir.join(name)) {
+            Ok(c) => c,
+            Err(e) => panic!("{name}: {e}"),
+        };
+        let (pre, fine) = (load("pretrain.toml"), load("finetune.toml"));
+        assert_eq!(pre.model, fine.model);
+        assert_eq!(pre.preprocess, fine.preprocess);
+        assert_eq!(pre.augment, fine.augment, "the same camera augmentation");
+        assert!(pre.preprocess.image.per_frame && pre.augment.gamma > 0.0);
+        assert!(fine.train.lr < pre.train.lr && fine.train.warmup_steps > 0);
     }
 
     fn key_of(r: Result<TrainConfig>) -> String {

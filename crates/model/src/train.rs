@@ -451,11 +451,19 @@ fn pretrained(
         ));
     }
     if ck.header.preprocess != cfg.preprocess {
-        return Err(mismatch(
-            "preprocessing",
-            format!("{:?}", ck.header.preprocess),
-            format!("{:?}", cfg.preprocess),
-        ));
+        let theirs = TrainConfig {
+            preprocess: ck.header.preprocess,
+            ..cfg.clone()
+        };
+        return Err(Error::Checkpoint {
+            path: file.clone(),
+            message: format!(
+                "train.weights: the checkpoint's preprocessing differs from the config's \
+                 (checkpoint → config): {}; fine-tuning needs the same (set the config's \
+                 [preprocess] to the checkpoint's)",
+                crate::config::diff(&theirs, cfg).join("; ")
+            ),
+        });
     }
     ck.load_model(&file, device)
 }
@@ -483,13 +491,14 @@ fn start_fresh(
     net_cfg: &crate::model::FusionNetConfig,
     device: &Device,
 ) -> Result<Start> {
-    let run_dir = paths.dir.as_path();
-    std::fs::create_dir_all(run_dir.join("weights")).at(run_dir.join("weights"))?;
-    curb_data::write::write_atomic(&paths.config(), cfg_text.as_bytes())?;
+    // The weights first: a checkpoint that does not fit leaves no run directory behind.
     let model = match cfg.train.weights.as_str() {
         "" => fresh_weights(net_cfg, cfg.train.seed, device)?,
         w => pretrained(Path::new(w), cfg, net_cfg, device)?,
     };
+    let run_dir = paths.dir.as_path();
+    std::fs::create_dir_all(run_dir.join("weights")).at(run_dir.join("weights"))?;
+    curb_data::write::write_atomic(&paths.config(), cfg_text.as_bytes())?;
     let ema = (cfg.train.ema_decay > 0.0).then(|| model.valid());
     Ok(Start {
         model,
