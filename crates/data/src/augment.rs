@@ -267,9 +267,9 @@ mod tests {
             .collect()
     }
 
-    #[test]
-    fn identity_when_all_ranges_zero() {
-        let cfg = AugmentConfig {
+    /// Augmentation switched on with every range zero.
+    fn all_ranges_zero() -> AugmentConfig {
+        AugmentConfig {
             rotation_deg: 0.0,
             shift_frac: 0.0,
             zoom: 0.0,
@@ -278,7 +278,12 @@ mod tests {
             contrast: 0.0,
             blur_prob: 0.0,
             ..Default::default()
-        };
+        }
+    }
+
+    #[test]
+    fn identity_when_all_ranges_zero() {
+        let cfg = all_ranges_zero();
         let src = frame();
         let mut dst = vec![0; src.len()];
         cfg.apply(&src, &mut dst, &mut ChaCha8Rng::seed_from_u64(1));
@@ -288,15 +293,8 @@ mod tests {
     #[test]
     fn gamma_bends_the_tones_but_keeps_black_and_their_order() {
         let cfg = AugmentConfig {
-            rotation_deg: 0.0,
-            shift_frac: 0.0,
-            zoom: 0.0,
-            shear_deg: 0.0,
-            brightness: 0.0,
-            contrast: 0.0,
-            blur_prob: 0.0,
             gamma: 1.0,
-            ..Default::default()
+            ..all_ranges_zero()
         };
         let src = frame();
         let mut dst = vec![0; src.len()];
@@ -344,14 +342,8 @@ mod tests {
     #[test]
     fn pure_shift_moves_pixels() {
         let cfg = AugmentConfig {
-            rotation_deg: 0.0,
-            zoom: 0.0,
-            shear_deg: 0.0,
-            brightness: 0.0,
-            contrast: 0.0,
-            blur_prob: 0.0,
             shift_frac: 0.1,
-            ..Default::default()
+            ..all_ranges_zero()
         };
         let mut src = vec![0u8; IMAGE_SIZE * IMAGE_SIZE];
         src[112 * IMAGE_SIZE + 112] = 255;
