@@ -315,14 +315,14 @@ fn a_per_frame_standardized_camera_input_travels_with_the_model_and_ignores_expo
         reports.push(val_json(dir, model, &d, &[]).0["confusion"].clone());
     }
     assert_eq!(reports[0], reports[1]);
-    // One frame at half its exposure, and the same frame at twice that plus an offset: the
-    // device feeds the network the same input for both.
+    // One frame at a third of its exposure, and the same frame at twice that plus an offset
+    // (at most 2·85 + 10, no clipping): the device feeds the network the same input for both.
     let gray = match image::open(data.join("images/000000.png")) {
         Ok(i) => i.to_luma8(),
         Err(e) => panic!("simulated image: {e}"),
     };
     let dim = image::GrayImage::from_fn(gray.width(), gray.height(), |x, y| {
-        image::Luma([gray.get_pixel(x, y)[0] / 2])
+        image::Luma([gray.get_pixel(x, y)[0] / 3])
     });
     let bright = image::GrayImage::from_fn(gray.width(), gray.height(), |x, y| {
         image::Luma([dim.get_pixel(x, y)[0] * 2 + 10])
