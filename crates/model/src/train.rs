@@ -435,35 +435,29 @@ fn pretrained(
 ) -> Result<FusionNet> {
     let file = checkpoint::resolve(path);
     let ck = Checkpoint::read(&file)?;
-    let mismatch = |what: &str, theirs: String, ours: String| Error::Checkpoint {
+    let refuse = |what: String| Error::Checkpoint {
         path: file.clone(),
         message: format!(
-            "train.weights: the checkpoint's {what} is {theirs}, the config's is {ours}; \
-             fine-tuning needs the same (set the config's [model] / [preprocess] to the \
-             checkpoint's)"
+            "train.weights: the checkpoint's {what}; fine-tuning needs the same (set the \
+             config's [model] / [preprocess] to the checkpoint's)"
         ),
     };
     if &ck.header.model != net_cfg {
-        return Err(mismatch(
-            "architecture",
+        return Err(refuse(format!(
+            "architecture is {}, the config's is {}",
             ck.header.model.summary(),
-            net_cfg.summary(),
-        ));
+            net_cfg.summary()
+        )));
     }
     if ck.header.preprocess != cfg.preprocess {
         let theirs = TrainConfig {
             preprocess: ck.header.preprocess,
             ..cfg.clone()
         };
-        return Err(Error::Checkpoint {
-            path: file.clone(),
-            message: format!(
-                "train.weights: the checkpoint's preprocessing differs from the config's \
-                 (checkpoint → config): {}; fine-tuning needs the same (set the config's \
-                 [preprocess] to the checkpoint's)",
-                crate::config::diff(&theirs, cfg).join("; ")
-            ),
-        });
+        return Err(refuse(format!(
+            "preprocessing differs from the config's (checkpoint → config): {}",
+            crate::config::diff(&theirs, cfg).join("; ")
+        )));
     }
     ck.load_model(&file, device)
 }
