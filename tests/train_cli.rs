@@ -213,14 +213,36 @@ fn check_resume(dir: &Path, data: &str, cfg_text: &str, tag: &str) -> PathBuf {
     assert!(cut.join("weights/last.ckpt").is_file());
     let rows_before = read(&cut.join("results.csv")).lines().count();
     assert!(rows_before < 5, "the kill came too late to test anything");
+    let resumed_from = sections(&cut.join("weights/last.ckpt")).1 as usize;
+    // Resumed with its own config but for a save period, which is not part of the recipe.
+    let keep = dir.join(format!("{tag}keep.toml"));
+    let stored = read(&cut.join("config.toml"));
+    assert!(stored.contains("[train]\n"), "{stored}");
+    write(
+        &keep,
+        stored.replacen("[train]\n", "[train]\nsave_period = 1\n", 1),
+    );
     curbfuse_ok(
         dir,
-        &["train", "--resume", "--name", &cut_name, "--no-export"],
+        &[
+            "train",
+            "--resume",
+            "--name",
+            &cut_name,
+            "--config",
+            &keep.display().to_string(),
+            "--no-export",
+        ],
     );
     assert_eq!(
         results_without_time(&runs.join(&full)),
         results_without_time(&cut)
     );
+    for e in 1..=4 {
+        let kept = cut.join(format!("weights/epoch{e}.ckpt"));
+        // Epochs trained before the kill were not kept; every resumed one is.
+        assert_eq!(kept.is_file(), e > resumed_from, "{}", kept.display());
+    }
     assert_eq!(
         sections(&runs.join(&full).join("weights/last.ckpt")),
         sections(&cut.join("weights/last.ckpt")),
@@ -300,6 +322,119 @@ fn a_weight_average_is_validated_kept_and_resumed() {
         logits("model"),
         logits("train_model"),
         "the average equals the trained weights"
+    );
+}
+
+/// The results.csv rows of a run as (epoch, val loss, val accuracy).
+fn val_rows(run: &Path) -> Vec<(usize, f64, f64)> {
+    let csv = read(&run.join("results.csv"));
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("results.csv has no {name}: {csv}"))
+    };
+    let (ie, il, ia) = (col("epoch"), col("val_loss"), col("val_acc"));
+    lines
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            let num = |i: usize| c[i].parse::<f64>().unwrap_or_else(|e| panic!("{l}: {e}"));
+            (num(ie) as usize, num(il), num(ia))
+        })
+        .collect()
+}
+
+#[test]
+fn the_best_epoch_follows_the_monitor_and_every_nth_epoch_is_kept() {
+    let tmp = tempdir();
+    let data = simulated(tmp.path(), 96, 3).display().to_string();
+    // A rate at which the tiny net's val loss and val accuracy disagree on the best epoch.
+    let recipe = TINY
+        .replace("epochs = 3", "epochs = 6")
+        .replace("lr = 0.003", "lr = 0.01");
+    let mut best = Vec::new();
+    for (name, monitor, label) in [
+        ("loss", "val_loss", "val loss"),
+        ("acc", "val_accuracy", "val accuracy"),
+    ] {
+        let cfg = tmp.path().join(format!("{name}.toml"));
+        let text = recipe.replace(
+            "epochs = 6",
+            &format!("epochs = 6\nmonitor = \"{monitor}\"\nsave_period = 2"),
+        );
+        write(&cfg, &text);
+        let out = curbfuse_ok(
+            tmp.path(),
+            &train_args(&data, &cfg.display().to_string(), name),
+        );
+        let run = tmp.path().join("runs/train").join(name);
+        let rows = val_rows(&run);
+        assert_eq!(rows.len(), 6, "{rows:?}");
+        // Lowest loss; or highest accuracy, ties to the lower loss; then the earlier epoch.
+        let mut expected = rows[0];
+        for r in &rows[1..] {
+            let better = match name {
+                "loss" => r.1 < expected.1,
+                _ => r.2 > expected.2 || (r.2 == expected.2 && r.1 < expected.1),
+            };
+            if better {
+                expected = *r;
+            }
+        }
+        assert!(
+            out.contains(&format!("best epoch {} by {label}", expected.0)),
+            "expected best epoch {} of {rows:?}: {out}",
+            expected.0
+        );
+        let weights = run.join("weights");
+        let kept = sections(&weights.join("best.ckpt"));
+        assert_eq!(kept.1, expected.0 as u64, "{name}: {rows:?}");
+        // Every second epoch's weights are kept, each as it was validated.
+        for e in 1..=6 {
+            let path = weights.join(format!("epoch{e}.ckpt"));
+            assert_eq!(path.exists(), e % 2 == 0, "{}", path.display());
+            if e % 2 == 0 {
+                let epoch = sections(&path);
+                assert_eq!(epoch.1, e as u64);
+                if e == expected.0 {
+                    assert_eq!(epoch.0, kept.0, "epoch {e} is the best: the same weights");
+                }
+            }
+        }
+        assert_eq!(
+            sections(&weights.join("epoch6.ckpt")).0,
+            sections(&weights.join("last.ckpt")).0,
+            "the last epoch's kept weights are `last`'s"
+        );
+        best.push((expected.0, rows));
+    }
+    // The monitor chooses among the same epochs: it does not change the training.
+    assert_eq!(best[0].1, best[1].1, "the two runs trained alike");
+
+    // `val` takes a kept epoch like any checkpoint and scores it as training validated it.
+    let json = tmp.path().join("epoch2.json");
+    curbfuse_ok(
+        tmp.path(),
+        &[
+            "val",
+            "--model",
+            &tmp.path()
+                .join("runs/train/acc/weights/epoch2")
+                .display()
+                .to_string(),
+            "--data",
+            &data,
+            "--json",
+            &json.display().to_string(),
+        ],
+    );
+    let acc = read_json(&json)["accuracy"].as_f64();
+    let trained = best[1].1[1].2;
+    assert!(
+        acc.is_some_and(|a| (a - trained).abs() < 1e-6),
+        "val of epoch 2: {acc:?}, training: {trained}"
     );
 }
 

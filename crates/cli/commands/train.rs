@@ -167,14 +167,16 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     let outcome = curb_model::train::train(&cfg, &mut data, &run_dir, args.resume, &mut obs)
         .map_err(model_err)?;
     if let Some(r) = &outcome.best_report {
+        let row = outcome
+            .rows
+            .iter()
+            .find(|row| row.epoch == outcome.best_epoch);
         outln!(
-            "best epoch {} (val loss {:.5})",
+            "best epoch {} by {} (val loss {:.5}, val acc {:.4})",
             outcome.best_epoch,
-            outcome
-                .rows
-                .iter()
-                .find(|row| row.epoch == outcome.best_epoch)
-                .map_or(f64::NAN, |row| row.val_loss)
+            cfg.train.monitor.describe(),
+            row.map_or(f64::NAN, |row| row.val_loss),
+            row.map_or(f64::NAN, |row| row.val_acc)
         )?;
         out!("{}", r.to_text())?;
         if let Some(m) = read_operating(&run_dir) {

@@ -31,11 +31,15 @@ pub struct Progress {
     pub epoch: usize,
     /// Optimizer steps taken so far.
     pub step: u64,
-    /// Best validation loss so far (`None` before the first validation).
+    /// Validation loss of the best epoch (`None` before the first validation): the lowest so
+    /// far when `train.monitor` is the val loss.
     pub best_val_loss: Option<f64>,
-    /// Epoch of the best validation loss.
+    /// Validation accuracy of the best epoch (absent in checkpoints of older versions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best_val_acc: Option<f64>,
+    /// Epoch of the best validation figure (`train.monitor`).
     pub best_epoch: usize,
-    /// Epochs since the validation loss last improved.
+    /// Epochs since the monitored validation figure last improved.
     pub epochs_without_improvement: usize,
 }
 

@@ -28,7 +28,9 @@
 //! | `train.step_epochs` | 5 | step schedule: epochs between decays | ≥ 1 |
 //! | `train.gamma` | 0.1 | step schedule: decay factor | (0, 1] |
 //! | `train.grad_clip` | 5 | clip the gradient norm to this; 0 = off | ≥ 0 |
-//! | `train.patience` | 0 | stop after this many epochs without val-loss gain; 0 = off | |
+//! | `train.monitor` | val_accuracy | what makes an epoch the run's `best` and what `patience` watches: `val_loss` (lowest), `val_accuracy` (highest at the decision threshold; ties to the lower val loss) | |
+//! | `train.patience` | 0 | stop after this many epochs without a gain in `monitor`; 0 = off | |
+//! | `train.save_period` | 0 | also keep every N-th epoch's weights as `weights/epoch<E>.ckpt`; 0 = off | |
 //! | `train.ema_decay` | 0.999 | validate, keep and export a moving average of the weights (see [`crate::ema`]); 0 = off | [0, 1) |
 //! | `train.ema_tau` | 2000 | the average's warm-up, optimizer steps | > 0 |
 //! | `train.seed` | 0 | weights, shuffling, pairing, augmentation | |
@@ -184,8 +186,13 @@ pub struct TrainSection {
     pub gamma: f64,
     /// Gradient-norm clip (0 = off).
     pub grad_clip: f64,
+    /// What makes an epoch the run's `best` (and what `patience` watches).
+    pub monitor: Monitor,
     /// Early-stopping patience in epochs (0 = off).
     pub patience: usize,
+    /// Keep every N-th epoch's weights as `weights/epoch<E>.ckpt` (0 = off).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub save_period: usize,
     /// Decay of the weight average that is validated, kept and exported (0 = off).
     pub ema_decay: f64,
     /// Warm-up of the weight average, optimizer steps.
@@ -209,6 +216,44 @@ pub struct TrainSection {
     pub weights: String,
     /// Parts of the network kept fixed: `camera`, `leddar`, `head`.
     pub freeze: Vec<Part>,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
+/// The validation figure that chooses the run's `best` epoch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum Monitor {
+    /// The lowest val loss (mean cross-entropy).
+    #[serde(rename = "val_loss")]
+    ValLoss,
+    /// The highest val accuracy at the epoch's decision threshold; ties go to the lower val loss.
+    #[default]
+    #[serde(rename = "val_accuracy")]
+    ValAccuracy,
+}
+
+impl Monitor {
+    /// Whether an epoch with these val figures beats the best so far (`progress`).
+    pub fn improves(self, progress: &crate::checkpoint::Progress, loss: f64, acc: f64) -> bool {
+        let lower_loss = progress.best_val_loss.is_none_or(|b| loss < b);
+        match self {
+            Monitor::ValLoss => lower_loss,
+            Monitor::ValAccuracy => match progress.best_val_acc {
+                None => true,
+                Some(b) => acc > b || (acc == b && lower_loss),
+            },
+        }
+    }
+
+    /// The figure's name in messages.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Monitor::ValLoss => "val loss",
+            Monitor::ValAccuracy => "val accuracy",
+        }
+    }
 }
 
 /// A part of FusionNet that fine-tuning can keep fixed.
@@ -235,7 +280,9 @@ impl Default for TrainSection {
             step_epochs: 5,
             gamma: 0.1,
             grad_clip: 5.0,
+            monitor: Monitor::ValAccuracy,
             patience: 0,
+            save_period: 0,
             ema_decay: 0.999,
             ema_tau: 2000.0,
             seed: 0,
@@ -581,6 +628,43 @@ pub fn diff(a: &TrainConfig, b: &TrainConfig) -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_monitor_ranks_epochs_by_its_figure_and_breaks_accuracy_ties_by_loss() {
+        let none = crate::checkpoint::Progress::default();
+        let best = crate::checkpoint::Progress {
+            best_val_loss: Some(0.30),
+            best_val_acc: Some(0.90),
+            best_epoch: 3,
+            ..none
+        };
+        for m in [Monitor::ValLoss, Monitor::ValAccuracy] {
+            assert!(
+                m.improves(&none, 9.0, 0.0),
+                "{m:?}: the first epoch is the best"
+            );
+        }
+        // Lower loss, lower accuracy: the loss monitor takes it, the accuracy monitor does not.
+        assert!(Monitor::ValLoss.improves(&best, 0.20, 0.85));
+        assert!(!Monitor::ValAccuracy.improves(&best, 0.20, 0.85));
+        // Higher loss, higher accuracy: the other way round.
+        assert!(!Monitor::ValLoss.improves(&best, 0.40, 0.95));
+        assert!(Monitor::ValAccuracy.improves(&best, 0.40, 0.95));
+        // Equal accuracy: the lower loss wins, an equal one does not.
+        assert!(Monitor::ValAccuracy.improves(&best, 0.25, 0.90));
+        assert!(!Monitor::ValAccuracy.improves(&best, 0.30, 0.90));
+        assert!(!Monitor::ValAccuracy.improves(&best, 0.35, 0.90));
+        let parsed: TrainConfig =
+            toml::from_str("[train]\nmonitor = \"val_accuracy\"\nsave_period = 2\n")
+                .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(parsed.train.monitor, Monitor::ValAccuracy);
+        assert_eq!(parsed.train.save_period, 2);
+        let bad = toml::from_str::<TrainConfig>("[train]\nmonitor = \"val_f1\"\n");
+        assert!(
+            bad.is_err_and(|e| e.to_string().contains("val_accuracy")),
+            "an unknown monitor is refused naming the known ones"
+        );
+    }
 
     #[test]
     fn shipped_configs_load_and_check() {

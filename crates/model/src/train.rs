@@ -1,8 +1,10 @@
 //! The training loop: AdamW (decoupled weight decay), softmax cross-entropy, constant / cosine /
-//! step learning rate, optional per-tensor gradient-norm clipping, early stopping on val loss,
-//! curriculum stages, NaN guard, an optional moving average of the weights ([`crate::ema`]: then
-//! validation, `best` and the export use the average), and the run directory (`config.toml`,
-//! `results.csv`, plots, `weights/{last,best}.ckpt`, `metrics.json`).
+//! step learning rate, optional per-tensor gradient-norm clipping, the best epoch and early
+//! stopping by `train.monitor` (val loss or val accuracy), curriculum stages, NaN guard, an
+//! optional moving average of the weights ([`crate::ema`]: then validation, `best` and the export
+//! use the average), and the run directory (`config.toml`, `results.csv`, plots,
+//! `weights/{last,best}.ckpt`, every `train.save_period`-th epoch's `weights/epoch<E>.ckpt`,
+//! `metrics.json`).
 //!
 //! Determinism: the weights come from `device.seed(seed)`; the epoch's shuffle, by-label pairing
 //! draw and stage filter are pure functions of (seed, epoch), so a run resumed from
@@ -26,7 +28,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{self, Checkpoint, Header, Progress};
-use crate::config::TrainConfig;
+use crate::config::{Monitor, TrainConfig};
 use crate::data::{Batch, Prepared};
 use crate::ema::Ema;
 use crate::error::{Error, Result};
@@ -123,7 +125,7 @@ pub struct Outcome {
     pub run_dir: PathBuf,
     /// All results.csv rows.
     pub rows: Vec<EpochRow>,
-    /// Epoch of the best val loss.
+    /// Epoch of the best monitored val figure (`train.monitor`).
     pub best_epoch: usize,
     /// Val report of the best epoch.
     pub best_report: Option<Report>,
@@ -146,6 +148,10 @@ impl RunPaths {
     /// `weights/best.ckpt`.
     pub fn best(&self) -> PathBuf {
         self.dir.join("weights").join("best.ckpt")
+    }
+    /// `weights/epoch<E>.ckpt`: epoch `epoch`'s (1-based) weights kept by `train.save_period`.
+    pub fn epoch(&self, epoch: usize) -> PathBuf {
+        self.dir.join("weights").join(format!("epoch{epoch}.ckpt"))
     }
     /// `config.toml`.
     pub fn config(&self) -> PathBuf {
@@ -365,10 +371,12 @@ fn resume_from(
                 run: run_dir.to_path_buf(),
                 message: format!("its checkpoint config does not parse: {e}"),
             })?;
-        // Where a run trains is not part of its recipe: it resumes on any device and thread count.
+        // Where a run trains, and which epochs it keeps besides `best` and `last`, are not part
+        // of its recipe: it resumes on any device and thread count, with any save period.
+        let free = ["train.device:", "train.threads:", "train.save_period:"];
         let d: Vec<String> = crate::config::diff(&old, cfg)
             .into_iter()
-            .filter(|k| !(k.starts_with("train.device:") || k.starts_with("train.threads:")))
+            .filter(|k| !free.iter().any(|f| k.starts_with(f)))
             .collect();
         if !d.is_empty() {
             return Err(Error::Resume {
@@ -419,9 +427,21 @@ fn resume_from(
         model,
         ema,
         optim,
-        progress: ck.header.progress,
+        progress: with_best_accuracy(ck.header.progress, &history.rows),
         history,
     })
+}
+
+/// `progress` with the best epoch's val accuracy taken from the history where the checkpoint
+/// (of an older version) kept its val loss alone.
+fn with_best_accuracy(mut progress: Progress, rows: &[EpochRow]) -> Progress {
+    if progress.best_val_acc.is_none() && progress.best_epoch > 0 {
+        progress.best_val_acc = rows
+            .iter()
+            .find(|r| r.epoch == progress.best_epoch)
+            .map(|r| r.val_acc);
+    }
+    progress
 }
 
 /// The weights of the checkpoint at `path` (its `model` section: for a run with a weight average,
@@ -772,13 +792,17 @@ fn save_epoch(
     let model_bytes = checkpoint::model_bytes(vm)?;
     let hist_bytes =
         serde_json::to_vec(&run.history).map_err(|e| Error::Internal(format!("history: {e}")))?;
+    let weights_only = || Checkpoint {
+        header: ctx.header(run.progress, ev.threshold),
+        sections: vec![("model".into(), model_bytes.clone())],
+    };
     if improved {
-        Checkpoint {
-            header: ctx.header(run.progress, ev.threshold),
-            sections: vec![("model".into(), model_bytes.clone())],
-        }
-        .write(&ctx.paths.best())?;
+        weights_only().write(&ctx.paths.best())?;
         write_best_artifacts(&ctx.paths.dir, ev, run.progress.epoch)?;
+    }
+    let period = ctx.cfg.train.save_period;
+    if period > 0 && run.progress.epoch.is_multiple_of(period) {
+        weights_only().write(&ctx.paths.epoch(run.progress.epoch))?;
     }
     let optim_bytes = run
         .optim
@@ -864,9 +888,10 @@ pub fn train(
         run.history.rows.push(row.clone());
         let p = &mut run.progress;
         p.epoch = epoch + 1;
-        let improved = p.best_val_loss.is_none_or(|b| row.val_loss < b);
+        let improved = cfg.train.monitor.improves(p, row.val_loss, row.val_acc);
         if improved {
             p.best_val_loss = Some(row.val_loss);
+            p.best_val_acc = Some(row.val_acc);
             p.best_epoch = epoch + 1;
             p.epochs_without_improvement = 0;
         } else {
@@ -880,10 +905,15 @@ pub fn train(
 
         let p = &run.progress;
         if cfg.train.patience > 0 && p.epochs_without_improvement >= cfg.train.patience {
+            let best = match cfg.train.monitor {
+                Monitor::ValLoss => p.best_val_loss,
+                Monitor::ValAccuracy => p.best_val_acc,
+            };
             obs.note(&format!(
-                "early stop: val loss has not improved for {} epochs (best {:.5} at epoch {})",
+                "early stop: {} has not improved for {} epochs (best {:.5} at epoch {})",
+                cfg.train.monitor.describe(),
                 p.epochs_without_improvement,
-                p.best_val_loss.unwrap_or(f64::NAN),
+                best.unwrap_or(f64::NAN),
                 p.best_epoch
             ));
             early_stopped = true;
@@ -975,4 +1005,61 @@ pub fn write_best_artifacts(run_dir: &Path, ev: &Evaluation, epoch: usize) -> Re
         ev,
     )?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(epoch: usize, val_loss: f64, val_acc: f64) -> EpochRow {
+        EpochRow {
+            epoch,
+            time_s: 0.0,
+            stage: "all".into(),
+            train_loss: 0.0,
+            train_acc: 0.0,
+            val_loss,
+            val_acc,
+            val_precision_pos: None,
+            val_recall_pos: None,
+            val_f1_pos: None,
+            val_precision_neg: None,
+            val_recall_neg: None,
+            val_f1_neg: None,
+            lr: 0.0,
+        }
+    }
+
+    #[test]
+    fn an_older_checkpoints_best_accuracy_comes_from_its_history() {
+        let rows = [row(1, 0.5, 0.80), row(2, 0.3, 0.85), row(3, 0.4, 0.90)];
+        let old = Progress {
+            epoch: 3,
+            best_val_loss: Some(0.3),
+            best_epoch: 2,
+            ..Progress::default()
+        };
+        let p = with_best_accuracy(old, &rows);
+        assert_eq!(p.best_val_acc, Some(0.85));
+        assert_eq!(
+            Progress {
+                best_val_acc: None,
+                ..p
+            },
+            old
+        );
+        // A recorded accuracy stays; before the first epoch there is none to take.
+        let kept = Progress {
+            best_val_acc: Some(0.7),
+            ..old
+        };
+        assert_eq!(with_best_accuracy(kept, &rows), kept);
+        assert_eq!(
+            with_best_accuracy(Progress::default(), &rows),
+            Progress::default()
+        );
+        // Epoch 3 then beats it by accuracy despite its higher loss.
+        assert!(Monitor::ValAccuracy.improves(&p, 0.4, 0.90));
+        assert!(!Monitor::ValLoss.improves(&p, 0.4, 0.90));
+    }
 }
