@@ -217,10 +217,10 @@ fn check_resume(dir: &Path, data: &str, cfg_text: &str, tag: &str) -> PathBuf {
     // Resumed with its own config but for a save period, which is not part of the recipe.
     let keep = dir.join(format!("{tag}keep.toml"));
     let stored = read(&cut.join("config.toml"));
-    assert!(stored.contains("[train]\n"), "{stored}");
+    assert!(stored.contains("\nsave_period = 0\n"), "{stored}");
     write(
         &keep,
-        stored.replacen("[train]\n", "[train]\nsave_period = 1\n", 1),
+        stored.replacen("\nsave_period = 0\n", "\nsave_period = 1\n", 1),
     );
     curbfuse_ok(
         dir,

@@ -191,7 +191,6 @@ pub struct TrainSection {
     /// Early-stopping patience in epochs (0 = off).
     pub patience: usize,
     /// Keep every N-th epoch's weights as `weights/epoch<E>.ckpt` (0 = off).
-    #[serde(skip_serializing_if = "is_zero")]
     pub save_period: usize,
     /// Decay of the weight average that is validated, kept and exported (0 = off).
     pub ema_decay: f64,
@@ -218,10 +217,6 @@ pub struct TrainSection {
     pub freeze: Vec<Part>,
 }
 
-fn is_zero(n: &usize) -> bool {
-    *n == 0
-}
-
 /// The validation figure that chooses the run's `best` epoch.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 pub enum Monitor {
@@ -244,6 +239,14 @@ impl Monitor {
                 None => true,
                 Some(b) => acc > b || (acc == b && lower_loss),
             },
+        }
+    }
+
+    /// The best epoch's figure so far (`None` before the first validation).
+    pub fn best(self, progress: &crate::checkpoint::Progress) -> Option<f64> {
+        match self {
+            Monitor::ValLoss => progress.best_val_loss,
+            Monitor::ValAccuracy => progress.best_val_acc,
         }
     }
 

@@ -28,7 +28,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{self, Checkpoint, Header, Progress};
-use crate::config::{Monitor, TrainConfig};
+use crate::config::TrainConfig;
 use crate::data::{Batch, Prepared};
 use crate::ema::Ema;
 use crate::error::{Error, Result};
@@ -905,15 +905,11 @@ pub fn train(
 
         let p = &run.progress;
         if cfg.train.patience > 0 && p.epochs_without_improvement >= cfg.train.patience {
-            let best = match cfg.train.monitor {
-                Monitor::ValLoss => p.best_val_loss,
-                Monitor::ValAccuracy => p.best_val_acc,
-            };
             obs.note(&format!(
                 "early stop: {} has not improved for {} epochs (best {:.5} at epoch {})",
                 cfg.train.monitor.describe(),
                 p.epochs_without_improvement,
-                best.unwrap_or(f64::NAN),
+                cfg.train.monitor.best(p).unwrap_or(f64::NAN),
                 p.best_epoch
             ));
             early_stopped = true;
@@ -1010,6 +1006,7 @@ pub fn write_best_artifacts(run_dir: &Path, ev: &Evaluation, epoch: usize) -> Re
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::Monitor;
 
     fn row(epoch: usize, val_loss: f64, val_acc: f64) -> EpochRow {
         EpochRow {
