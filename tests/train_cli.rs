@@ -358,6 +358,7 @@ fn the_best_epoch_follows_the_monitor_and_every_nth_epoch_is_kept() {
     for (name, monitor, label) in [
         ("loss", "val_loss", "val loss"),
         ("acc", "val_accuracy", "val accuracy"),
+        ("last", "last", ""),
     ] {
         let cfg = tmp.path().join(format!("{name}.toml"));
         let text = recipe.replace(
@@ -372,22 +373,24 @@ fn the_best_epoch_follows_the_monitor_and_every_nth_epoch_is_kept() {
         let run = tmp.path().join("runs/train").join(name);
         let rows = val_rows(&run);
         assert_eq!(rows.len(), 6, "{rows:?}");
-        // Lowest loss; or highest accuracy, ties to the lower loss; then the earlier epoch.
+        // Lowest loss; or highest accuracy, ties to the lower loss; then the earlier epoch; or
+        // the last epoch.
         let mut expected = rows[0];
         for r in &rows[1..] {
             let better = match name {
                 "loss" => r.1 < expected.1,
+                "last" => true,
                 _ => r.2 > expected.2 || (r.2 == expected.2 && r.1 < expected.1),
             };
             if better {
                 expected = *r;
             }
         }
-        assert!(
-            out.contains(&format!("best epoch {} by {label}", expected.0)),
-            "expected best epoch {} of {rows:?}: {out}",
-            expected.0
-        );
+        let said = match name {
+            "last" => format!("kept epoch {}, the last", expected.0),
+            _ => format!("best epoch {} by {label}", expected.0),
+        };
+        assert!(out.contains(&said), "expected {said:?} of {rows:?}: {out}");
         let weights = run.join("weights");
         let kept = sections(&weights.join("best.ckpt"));
         assert_eq!(kept.1, expected.0 as u64, "{name}: {rows:?}");
@@ -411,7 +414,12 @@ fn the_best_epoch_follows_the_monitor_and_every_nth_epoch_is_kept() {
         best.push((expected.0, rows));
     }
     // The monitor chooses among the same epochs: it does not change the training.
-    assert_eq!(best[0].1, best[1].1, "the two runs trained alike");
+    assert_eq!(best[0].1, best[1].1, "the runs trained alike");
+    assert_eq!(best[0].1, best[2].1, "the runs trained alike");
+    assert_ne!(
+        best[0].0, best[1].0,
+        "the loss and accuracy monitors disagree here"
+    );
 
     // `val` takes a kept epoch like any checkpoint and scores it as training validated it.
     let json = tmp.path().join("epoch2.json");

@@ -1,7 +1,8 @@
 //! Camera augmentation on the 225×225 gray `u8` frame: one inverse-mapped affine warp (rotation,
-//! shift, zoom, shear; bilinear, edges replicated), then brightness/contrast and gamma through
+//! shift, zoom, shear, a left–right mirror; bilinear, edges replicated), then brightness/contrast and gamma through
 //! one lookup table, then an optional separable Gaussian blur. Seeded by the caller's RNG, so the same seed gives the
-//! same frame. Leddar inputs are never augmented.
+//! same frame. The Leddar's ranges (before preprocessing) can take a per-frame calibration
+//! offset, range noise and lost echoes ([`AugmentConfig::apply_leddar`]); off by default.
 //!
 //! | Name | Default | Purpose | Range |
 //! |---|---|---|---|
@@ -10,21 +11,29 @@
 //! | `shift_frac` | 0.02 | shift in ±value × 225 px, each axis | [0, 0.5] |
 //! | `zoom` | 0.03 | scale drawn in [1 − value, 1 + value] | [0, 0.9] |
 //! | `shear_deg` | 0 | horizontal shear in ±value, degrees | [0, 45] |
+//! | `flip` | 0 | probability of a left–right mirror; 0 = off | [0, 1] |
 //! | `brightness` | 0.2 | offset in ±value × 255 | [0, 1] |
 //! | `contrast` | 0.2 | gain about mid-gray in [1 − value, 1 + value] | [0, 1] |
 //! | `gamma` | 0 | tone curve `v^γ` on [0, 1] after brightness/contrast, ln γ in ±ln(1 + value); 0 = off | [0, 3] |
 //! | `blur_prob` | 0.2 | probability of a blur | [0, 1] |
 //! | `blur_sigma_max` | 1.5 | blur σ drawn in [0.3, value], pixels | [0.3, 10] |
+//! | `leddar_bias_m` | 0 | one offset for all 16 ranges of a frame, drawn in ±value, metres | [0, 0.2] |
+//! | `leddar_noise_m` | 0 | Gaussian noise added to each echo's range, std, metres | [0, 0.2] |
+//! | `leddar_dropout` | 0 | probability that an echo is lost (no echo) | [0, 0.5] |
 //!
 //! The geometric defaults are mild on purpose: the label depends on where the curb lies (1–3 m
 //! ahead, under 60° to the walking direction), so a warp that moves it (a 10 % vertical shift
 //! takes a curb at 3 m to anywhere in about 2–5 m) turns labels wrong. On the simulated default
 //! dataset, 2 epochs with these defaults reach val acc 0.9885 against 0.9855 with the Keras-style
-//! 10° / 0.1 / 0.1 / 5°.
+//! 10° / 0.1 / 0.1 / 5°. A left–right mirror keeps the label (a curb ahead stays ahead, one at
+//! the side stays at the side, under the same angle) and leaves the Leddar as it is: its 16
+//! channels are fanned vertically, in the walker's plane of symmetry.
 use rand::Rng;
+use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use crate::preprocess::IMAGE_SIZE;
+use crate::spec::LeddarDistances;
 
 /// Camera augmentation parameters (see the module table).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -40,6 +49,9 @@ pub struct AugmentConfig {
     pub zoom: f32,
     /// Largest horizontal shear, degrees (drawn in ±value).
     pub shear_deg: f32,
+    /// Probability of mirroring the frame left to right (0 draws nothing, so the random streams
+    /// of runs without it are unchanged).
+    pub flip: f32,
     /// Largest brightness offset as a fraction of 255 (drawn in ±value).
     pub brightness: f32,
     /// Largest relative contrast change (gain drawn in [1 − value, 1 + value]).
@@ -52,6 +64,12 @@ pub struct AugmentConfig {
     pub blur_prob: f32,
     /// Largest blur σ, pixels.
     pub blur_sigma_max: f32,
+    /// Largest range offset of a frame's Leddar echoes, metres (the M16's accuracy is ±5 cm).
+    pub leddar_bias_m: f32,
+    /// Standard deviation of the noise added to each Leddar echo's range, metres.
+    pub leddar_noise_m: f32,
+    /// Probability that a Leddar echo is lost.
+    pub leddar_dropout: f32,
 }
 
 impl Default for AugmentConfig {
@@ -62,11 +80,15 @@ impl Default for AugmentConfig {
             shift_frac: 0.02,
             zoom: 0.03,
             shear_deg: 0.0,
+            flip: 0.0,
             brightness: 0.2,
             contrast: 0.2,
             gamma: 0.0,
             blur_prob: 0.2,
             blur_sigma_max: 1.5,
+            leddar_bias_m: 0.0,
+            leddar_noise_m: 0.0,
+            leddar_dropout: 0.0,
         }
     }
 }
@@ -95,11 +117,15 @@ impl AugmentConfig {
             ("shift_frac", self.shift_frac, 0.0, 0.5),
             ("zoom", self.zoom, 0.0, 0.9),
             ("shear_deg", self.shear_deg, 0.0, 45.0),
+            ("flip", self.flip, 0.0, 1.0),
             ("brightness", self.brightness, 0.0, 1.0),
             ("contrast", self.contrast, 0.0, 1.0),
             ("gamma", self.gamma, 0.0, 3.0),
             ("blur_prob", self.blur_prob, 0.0, 1.0),
             ("blur_sigma_max", self.blur_sigma_max, BLUR_SIGMA_MIN, 10.0),
+            ("leddar_bias_m", self.leddar_bias_m, 0.0, 0.2),
+            ("leddar_noise_m", self.leddar_noise_m, 0.0, 0.2),
+            ("leddar_dropout", self.leddar_dropout, 0.0, 0.5),
         ];
         for (name, v, lo, hi) in ranges {
             if !(v.is_finite() && v >= lo && v <= hi) {
@@ -138,6 +164,7 @@ impl AugmentConfig {
         };
         let blur_draw: f32 = rng.random();
         let sigma_u: f32 = rng.random();
+        let mirror = self.flip > 0.0 && rng.random::<f32>() < self.flip;
 
         // Forward map (about the centre): p' = R · Sh · S · p + t. Inverse: p = M⁻¹ (p' − t).
         let (s, c) = rot.sin_cos();
@@ -155,6 +182,12 @@ impl AugmentConfig {
             ]
         } else {
             [[1.0, 0.0], [0.0, 1.0]]
+        };
+        // The mirror acts on the source: x − centre changes sign before the warp reads it.
+        let inv = if mirror {
+            [[-inv[0][0], -inv[0][1]], inv[1]]
+        } else {
+            inv
         };
         warp_bilinear(src, dst, n, inv, tx, ty);
 
@@ -175,6 +208,34 @@ impl AugmentConfig {
         if blur_draw < self.blur_prob {
             let sigma = BLUR_SIGMA_MIN + sigma_u * (self.blur_sigma_max - BLUR_SIGMA_MIN);
             gaussian_blur(dst, n, sigma.max(BLUR_SIGMA_MIN));
+        }
+    }
+}
+
+impl AugmentConfig {
+    /// Whether [`AugmentConfig::apply_leddar`] changes anything.
+    pub fn augments_leddar(&self) -> bool {
+        self.enabled
+            && (self.leddar_bias_m > 0.0 || self.leddar_noise_m > 0.0 || self.leddar_dropout > 0.0)
+    }
+
+    /// Perturb one frame's 16 Leddar ranges (metres, `None` = no echo) in place: one offset in
+    /// ±`leddar_bias_m` for the frame, Gaussian noise of std `leddar_noise_m` per echo, each echo
+    /// lost with probability `leddar_dropout`; a range stays ≥ 0. Draws 1 + 2·16 values from
+    /// `rng` whatever the outcome; does nothing (and draws nothing) when
+    /// [`AugmentConfig::augments_leddar`] is false.
+    pub fn apply_leddar<R: Rng + ?Sized>(&self, ranges: &mut LeddarDistances, rng: &mut R) {
+        if !self.augments_leddar() {
+            return;
+        }
+        let bias = self.leddar_bias_m * rng.random_range(-1.0f32..=1.0);
+        for r in ranges.iter_mut() {
+            let noise: f32 = rng.sample(StandardNormal);
+            let lost = rng.random::<f32>() < self.leddar_dropout;
+            *r = match *r {
+                Some(d) if !lost => Some((d + bias + self.leddar_noise_m * noise).max(0.0)),
+                _ => None,
+            };
         }
     }
 }
@@ -279,6 +340,121 @@ mod tests {
             blur_prob: 0.0,
             ..Default::default()
         }
+    }
+
+    #[test]
+    fn leddar_augmentation_offsets_noises_and_drops_echoes_at_its_rates() {
+        let base: LeddarDistances =
+            std::array::from_fn(|k| (k != 3).then_some(1.0 + 0.1 * k as f32));
+        // Off by default: nothing changes and nothing is drawn.
+        let mut r = base;
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        AugmentConfig::default().apply_leddar(&mut r, &mut rng);
+        assert_eq!(r, base);
+        assert_eq!(
+            rng.random::<u64>(),
+            ChaCha8Rng::seed_from_u64(5).random::<u64>()
+        );
+
+        // The offset alone moves every echo of a frame by the same amount within its range.
+        let bias = AugmentConfig {
+            leddar_bias_m: 0.05,
+            ..Default::default()
+        };
+        let mut moved = 0;
+        for seed in 0..50 {
+            let mut r = base;
+            bias.apply_leddar(&mut r, &mut ChaCha8Rng::seed_from_u64(seed));
+            let d: Vec<f32> = r
+                .iter()
+                .zip(&base)
+                .filter_map(|(a, b)| Some(a.as_ref()? - b.as_ref()?))
+                .collect();
+            assert_eq!(d.len(), 15, "the offset lost or made an echo");
+            assert!(
+                d.iter()
+                    .all(|x| (x - d[0]).abs() < 1e-5 && x.abs() <= 0.05 + 1e-6)
+            );
+            moved += usize::from(d[0].abs() > 0.01);
+        }
+        assert!(moved > 30, "{moved} of 50 frames moved by more than 1 cm");
+
+        // Noise and losses: the empirical std and loss rate over many echoes.
+        let noisy = AugmentConfig {
+            leddar_noise_m: 0.03,
+            leddar_dropout: 0.1,
+            ..Default::default()
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let (mut lost, mut kept, mut s2) = (0usize, 0usize, 0f64);
+        for _ in 0..1000 {
+            let mut r = base;
+            noisy.apply_leddar(&mut r, &mut rng);
+            assert!(r[3].is_none(), "an echo appeared where none was");
+            for (a, b) in r.iter().zip(&base).filter(|(_, b)| b.is_some()) {
+                match (a, b) {
+                    (Some(a), Some(b)) => {
+                        kept += 1;
+                        s2 += f64::from(a - b).powi(2);
+                    }
+                    _ => lost += 1,
+                }
+            }
+        }
+        let rate = lost as f64 / 15_000.0;
+        let std = (s2 / kept as f64).sqrt();
+        assert!((0.09..0.11).contains(&rate), "loss rate {rate}");
+        assert!((0.028..0.032).contains(&std), "noise std {std}");
+        assert!(
+            AugmentConfig {
+                leddar_dropout: 0.6,
+                ..Default::default()
+            }
+            .check()
+            .is_err_and(|m| m.contains("augment.leddar_dropout"))
+        );
+    }
+
+    #[test]
+    fn flip_mirrors_each_row_exactly_at_its_rate() {
+        let n = IMAGE_SIZE;
+        // A frame that no mirror maps onto itself: values rise along x, and differ by row.
+        let src: Vec<u8> = (0..n * n).map(|i| ((i % n) + 7 * (i / n)) as u8).collect();
+        let mirrored: Vec<u8> = (0..n * n)
+            .map(|i| src[(i / n) * n + (n - 1 - i % n)])
+            .collect();
+        let mut dst = vec![0; src.len()];
+        let always = AugmentConfig {
+            flip: 1.0,
+            ..all_ranges_zero()
+        };
+        always.apply(&src, &mut dst, &mut ChaCha8Rng::seed_from_u64(3));
+        assert_eq!(dst, mirrored);
+
+        let half = AugmentConfig {
+            flip: 0.5,
+            ..all_ranges_zero()
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mut flipped = 0;
+        for _ in 0..400 {
+            half.apply(&src, &mut dst, &mut rng);
+            if dst == mirrored {
+                flipped += 1;
+            } else {
+                assert_eq!(dst, src, "neither the frame nor its mirror");
+            }
+        }
+        // Binomial(400, 0.5): 200 ± 10 (one sd); this band is ±5 sd.
+        assert!((150..=250).contains(&flipped), "{flipped} of 400 mirrored");
+        assert!(
+            AugmentConfig {
+                flip: 1.5,
+                ..Default::default()
+            }
+            .check()
+            .is_err_and(|m| m.contains("augment.flip"))
+        );
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! Batches for training, evaluation and benchmarks: cached gray frame → optional augmentation →
-//! normalized `f32` image, Leddar distances → normalized `f32` inputs. Built in parallel (rayon);
-//! each sample's augmentation RNG is seeded from (seed, epoch, sample index), so a batch does not
+//! normalized `f32` image, Leddar distances → optional augmentation → normalized `f32` inputs.
+//! Built in parallel (rayon); each sample's augmentation RNG (one stream for the camera, another
+//! for the Leddar) is seeded from (seed, epoch, sample index), so a batch does not
 //! depend on the thread count or on which other samples share the batch.
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -182,6 +183,10 @@ impl Inputs {
     };
 }
 
+/// Mixed into the loader's seed for the Leddar augmentation's draws, so that they leave the
+/// camera augmentation's stream as it is.
+const LEDDAR_STREAM: u64 = 0x4c45_4444_4152_0001;
+
 /// Per-(seed, epoch, sample) RNG seed (SplitMix64 finalizer over the three).
 pub fn sample_seed(seed: u64, epoch: u64, sample: usize) -> u64 {
     let mut z = seed
@@ -352,7 +357,12 @@ impl<'a> Loader<'a> {
                             });
                         }
                     };
-                    out.copy_from_slice(&self.preprocess.leddar.apply(&r.distances, geometry));
+                    let mut ranges = r.distances;
+                    if let Some(a) = self.augment.as_ref().filter(|a| a.augments_leddar()) {
+                        let seed = sample_seed(self.seed ^ LEDDAR_STREAM, epoch, i);
+                        a.apply_leddar(&mut ranges, &mut ChaCha8Rng::seed_from_u64(seed));
+                    }
+                    out.copy_from_slice(&self.preprocess.leddar.apply(&ranges, geometry));
                 }
             }
         }
@@ -503,6 +513,82 @@ mod tests {
                 0
             )
             .is_err()
+        );
+        Ok(())
+    }
+
+    #[test]
+    fn training_batches_perturb_the_leddar_ranges_and_evaluation_batches_do_not() -> Result<()> {
+        use crate::write::LeddarCsvWriter;
+        use crate::{LeddarGeometry, LeddarRecord};
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path();
+        write_dataset_toml(
+            root,
+            &DatasetToml {
+                spec_version: 1,
+                name: "ranges".into(),
+                description: None,
+                leddar: Some(LeddarGeometry::default()),
+                ljr: vec![],
+                leddar_sessions: vec![],
+            },
+        )?;
+        let mut w = LeddarCsvWriter::create(root, false, &[])?;
+        for i in 0..4 {
+            w.write(&LeddarRecord {
+                line: 0,
+                label: Label::from_index(i % 2),
+                session: Some(format!("s{}", i / 2)),
+                timestamp_ms: Some(i as i64 * 100),
+                split: None,
+                distances: std::array::from_fn(|k| Some(1.0 + 0.15 * k as f32)),
+                amplitudes: None,
+                tags: Tags::new(),
+            })?;
+        }
+        w.finish()?;
+        let ds = Dataset::open(root)?;
+        let samples = pair(&ds, PairingMode::LeddarOnly, 0)?;
+        let inputs = Inputs {
+            camera: false,
+            leddar: true,
+        };
+        let loader = |augment| {
+            Loader::new(
+                &ds,
+                &samples,
+                None,
+                Preprocess::default(),
+                augment,
+                inputs,
+                9,
+            )
+        };
+        let plain = loader(None)?.batch(&[0, 1, 2, 3], 0)?;
+        let expected = Preprocess::default().leddar.apply(
+            &std::array::from_fn(|k| Some(1.0 + 0.15 * k as f32)),
+            &LeddarGeometry::default(),
+        );
+        assert!(plain.leddar.chunks(N_CHANNELS).all(|c| c == expected));
+        // The camera augmentation alone leaves the Leddar inputs as they are.
+        let camera_only = loader(Some(AugmentConfig::default()))?.batch(&[0, 1, 2, 3], 0)?;
+        assert_eq!(camera_only.leddar, plain.leddar);
+        let noisy = loader(Some(AugmentConfig {
+            leddar_noise_m: 0.05,
+            ..Default::default()
+        }))?;
+        let a = noisy.batch(&[0, 1, 2, 3], 0)?;
+        assert_ne!(a.leddar, plain.leddar);
+        // Seeded per (epoch, sample): the same sample in another batch draws the same noise,
+        // another epoch draws other noise.
+        assert_eq!(
+            noisy.batch(&[2], 0)?.leddar[..],
+            a.leddar[2 * N_CHANNELS..3 * N_CHANNELS]
+        );
+        assert_ne!(
+            noisy.batch(&[2], 1)?.leddar[..],
+            a.leddar[2 * N_CHANNELS..3 * N_CHANNELS]
         );
         Ok(())
     }

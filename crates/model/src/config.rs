@@ -28,7 +28,7 @@
 //! | `train.step_epochs` | 5 | step schedule: epochs between decays | ≥ 1 |
 //! | `train.gamma` | 0.1 | step schedule: decay factor | (0, 1] |
 //! | `train.grad_clip` | 5 | clip the gradient norm to this; 0 = off | ≥ 0 |
-//! | `train.monitor` | val_accuracy | what makes an epoch the run's `best` and what `patience` watches: `val_loss` (lowest), `val_accuracy` (highest at the decision threshold; ties to the lower val loss) | |
+//! | `train.monitor` | val_accuracy | what makes an epoch the run's `best` and what `patience` watches: `val_loss` (lowest), `val_accuracy` (highest at the decision threshold; ties to the lower val loss), `last` (the last epoch; no patience) | |
 //! | `train.patience` | 0 | stop after this many epochs without a gain in `monitor`; 0 = off | |
 //! | `train.save_period` | 0 | also keep every N-th epoch's weights as `weights/epoch<E>.ckpt`; 0 = off | |
 //! | `train.ema_decay` | 0.999 | validate, keep and export a moving average of the weights (see [`crate::ema`]); 0 = off | [0, 1) |
@@ -41,7 +41,7 @@
 //! | `train.weights` | "" | start from this checkpoint's weights (fine-tuning a pre-trained model); "" = fresh weights | |
 //! | `train.freeze` | [] | parts kept fixed while fine-tuning: `camera`, `leddar`, `head` | |
 //! | `preprocess.*` | see `curb_data::Preprocess` (`preprocess.image.per_frame`: each frame by its own mean and std; `[preprocess.leddar.ground]`: the ground profile) | image/Leddar normalization | |
-//! | `augment.*` | see `curb_data::AugmentConfig` (on: ±2° rotation, ±2 % shift, ±3 % zoom, no shear, ±20 % brightness/contrast, no gamma, blur p 0.2) | camera augmentation of training batches | |
+//! | `augment.*` | see `curb_data::AugmentConfig` (on: ±2° rotation, ±2 % shift, ±3 % zoom, no shear, no mirror, ±20 % brightness/contrast, no gamma, blur p 0.2; no Leddar offset, noise or lost echoes) | augmentation of training batches | |
 //! | `[[curriculum]]` | none | stages: `name`, `epochs`, `include`/`exclude` tag filters | |
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -227,6 +227,9 @@ pub enum Monitor {
     #[default]
     #[serde(rename = "val_accuracy")]
     ValAccuracy,
+    /// The last epoch (the end of the schedule), whatever its val figures.
+    #[serde(rename = "last")]
+    Last,
 }
 
 impl Monitor {
@@ -239,6 +242,7 @@ impl Monitor {
                 None => true,
                 Some(b) => acc > b || (acc == b && lower_loss),
             },
+            Monitor::Last => true,
         }
     }
 
@@ -246,7 +250,7 @@ impl Monitor {
     pub fn best(self, progress: &crate::checkpoint::Progress) -> Option<f64> {
         match self {
             Monitor::ValLoss => progress.best_val_loss,
-            Monitor::ValAccuracy => progress.best_val_acc,
+            Monitor::ValAccuracy | Monitor::Last => progress.best_val_acc,
         }
     }
 
@@ -255,6 +259,7 @@ impl Monitor {
         match self {
             Monitor::ValLoss => "val loss",
             Monitor::ValAccuracy => "val accuracy",
+            Monitor::Last => "the last epoch",
         }
     }
 }
@@ -477,6 +482,13 @@ impl TrainConfig {
                 format!("must be in (0, 1], got {r}"),
             ));
         }
+        if t.patience > 0 && t.monitor == Monitor::Last {
+            return Err(cfg_err(
+                "train.patience",
+                "watches a val figure, and `train.monitor = \"last\"` keeps the last epoch \
+                 whatever its figures: set patience = 0 or monitor another figure",
+            ));
+        }
         if t.threads > 256 {
             return Err(cfg_err(
                 "train.threads",
@@ -641,7 +653,7 @@ mod tests {
             best_epoch: 3,
             ..none
         };
-        for m in [Monitor::ValLoss, Monitor::ValAccuracy] {
+        for m in [Monitor::ValLoss, Monitor::ValAccuracy, Monitor::Last] {
             assert!(
                 m.improves(&none, 9.0, 0.0),
                 "{m:?}: the first epoch is the best"
@@ -657,6 +669,20 @@ mod tests {
         assert!(Monitor::ValAccuracy.improves(&best, 0.25, 0.90));
         assert!(!Monitor::ValAccuracy.improves(&best, 0.30, 0.90));
         assert!(!Monitor::ValAccuracy.improves(&best, 0.35, 0.90));
+        // The last epoch is kept however it scores.
+        assert!(Monitor::Last.improves(&best, 0.50, 0.80));
+        let last: TrainConfig =
+            toml::from_str("[train]\nmonitor = \"last\"\n").unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(last.train.monitor, Monitor::Last);
+        assert!(last.check().is_ok());
+        let mut watched = last.clone();
+        watched.train.patience = 3;
+        assert!(
+            watched
+                .check()
+                .is_err_and(|e| e.to_string().contains("train.patience")),
+            "patience has nothing to watch when the last epoch is kept"
+        );
         let parsed: TrainConfig =
             toml::from_str("[train]\nmonitor = \"val_accuracy\"\nsave_period = 2\n")
                 .unwrap_or_else(|e| panic!("{e}"));
