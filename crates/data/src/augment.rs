@@ -1,8 +1,9 @@
-//! Camera augmentation on the 225×225 gray `u8` frame: one inverse-mapped affine warp (rotation,
-//! shift, zoom, shear, a left–right mirror; bilinear, edges replicated), then brightness/contrast and gamma through
-//! one lookup table, then an optional separable Gaussian blur. Seeded by the caller's RNG, so the same seed gives the
-//! same frame. The Leddar's ranges (before preprocessing) can take a per-frame calibration
-//! offset, range noise and lost echoes ([`AugmentConfig::apply_leddar`]); off by default.
+//! Training augmentation. Camera, on the 225×225 gray `u8` frame: one inverse-mapped affine warp
+//! (rotation, shift, zoom, shear, a left–right mirror; bilinear, edges replicated), then
+//! brightness/contrast and gamma through one lookup table, then an optional separable Gaussian
+//! blur. Leddar, on the ranges before preprocessing: a per-frame calibration offset, range noise
+//! and lost echoes ([`AugmentConfig::apply_leddar`]; off by default). Seeded by the caller's RNG,
+//! so the same seed gives the same frame.
 //!
 //! | Name | Default | Purpose | Range |
 //! |---|---|---|---|
@@ -35,7 +36,7 @@ use serde::{Deserialize, Serialize};
 use crate::preprocess::IMAGE_SIZE;
 use crate::spec::LeddarDistances;
 
-/// Camera augmentation parameters (see the module table).
+/// Training augmentation parameters (see the module table).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AugmentConfig {

@@ -1,5 +1,5 @@
 //! `Prepared`: frames come from curb-data's on-disk cache, training batches get the epoch's
-//! camera augmentation, validation batches never do, and Leddar inputs are never augmented.
+//! augmentation, validation batches never do, and Leddar inputs only when the config asks.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 use std::path::Path;
 
@@ -53,13 +53,28 @@ fn train_batches_are_augmented_per_epoch_and_val_batches_are_not() {
         fill(&p, &idx, Some(1)).images,
         "each epoch draws anew"
     );
-    assert_eq!(e0.leddar, val.leddar, "Leddar inputs are never augmented");
+    assert_eq!(
+        e0.leddar, val.leddar,
+        "Leddar inputs are not augmented by default"
+    );
     assert_eq!(e0.labels, val.labels);
 
     let mut off = cfg.clone();
     off.augment.enabled = false;
     let q = Prepared::open(&data, &off, &cache, &|_, _| {}).unwrap();
     assert_eq!(fill(&q, &idx, Some(0)), val, "augment.enabled = false");
+
+    // With Leddar augmentation the training batches' Leddar inputs change, and the camera's
+    // draw, the labels and the validation batches stay as they were.
+    let mut noisy = cfg.clone();
+    noisy.augment.leddar_noise_m = 0.05;
+    noisy.augment.leddar_dropout = 0.1;
+    let r = Prepared::open(&data, &noisy, &cache, &|_, _| {}).unwrap();
+    let n0 = fill(&r, &idx, Some(0));
+    assert_ne!(n0.leddar, e0.leddar, "train Leddar inputs are augmented");
+    assert_eq!(n0.images, e0.images, "the camera's draw is the same");
+    assert_eq!(n0.labels, e0.labels);
+    assert_eq!(fill(&r, &idx, None), val, "validation batches are fixed");
 }
 
 #[test]
