@@ -519,36 +519,19 @@ mod tests {
 
     #[test]
     fn training_batches_perturb_the_leddar_ranges_and_evaluation_batches_do_not() -> Result<()> {
-        use crate::write::LeddarCsvWriter;
         use crate::{LeddarGeometry, LeddarRecord};
         let dir = tempfile::tempdir().unwrap();
-        let root = dir.path();
-        write_dataset_toml(
-            root,
-            &DatasetToml {
-                spec_version: 1,
-                name: "ranges".into(),
-                description: None,
-                leddar: Some(LeddarGeometry::default()),
-                ljr: vec![],
-                leddar_sessions: vec![],
-            },
-        )?;
-        let mut w = LeddarCsvWriter::create(root, false, &[])?;
-        for i in 0..4 {
-            w.write(&LeddarRecord {
-                line: 0,
-                label: Label::from_index(i % 2),
-                session: Some(format!("s{}", i / 2)),
-                timestamp_ms: Some(i as i64 * 100),
-                split: None,
-                distances: std::array::from_fn(|k| Some(1.0 + 0.15 * k as f32)),
-                amplitudes: None,
-                tags: Tags::new(),
-            })?;
-        }
-        w.finish()?;
-        let ds = Dataset::open(root)?;
+        let records = (0..4).map(|i| LeddarRecord {
+            line: 0,
+            label: Label::from_index(i % 2),
+            session: Some(format!("s{}", i / 2)),
+            timestamp_ms: Some(i as i64 * 100),
+            split: None,
+            distances: std::array::from_fn(|k| Some(1.0 + 0.15 * k as f32)),
+            amplitudes: None,
+            tags: Tags::new(),
+        });
+        let ds = crate::read::tests::leddar_only_dataset(dir.path(), records)?;
         let samples = pair(&ds, PairingMode::LeddarOnly, 0)?;
         let inputs = Inputs {
             camera: false,

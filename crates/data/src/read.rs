@@ -1042,7 +1042,7 @@ impl Fnv1a {
 
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::write::{CameraCsvWriter, LeddarCsvWriter, write_dataset_toml};
     use proptest::prelude::*;
@@ -1328,10 +1328,11 @@ mod tests {
         }
     }
 
-    #[test]
-    fn written_dataset_opens() -> Result<()> {
-        let dir = tempfile::tempdir().unwrap();
-        let root = dir.path();
+    /// A Leddar-only dataset at `root` (the default mounting) holding `records`, opened.
+    pub(crate) fn leddar_only_dataset(
+        root: &Path,
+        records: impl IntoIterator<Item = LeddarRecord>,
+    ) -> Result<Dataset> {
         write_dataset_toml(
             root,
             &DatasetToml {
@@ -1344,8 +1345,20 @@ mod tests {
             },
         )?;
         let mut w = LeddarCsvWriter::create(root, false, &[])?;
-        for (i, l) in [Label::Negative, Label::Positive].into_iter().enumerate() {
-            w.write(&LeddarRecord {
+        for r in records {
+            w.write(&r)?;
+        }
+        w.finish()?;
+        Dataset::open(root)
+    }
+
+    #[test]
+    fn written_dataset_opens() -> Result<()> {
+        let dir = tempfile::tempdir().unwrap();
+        let records = [Label::Negative, Label::Positive]
+            .into_iter()
+            .enumerate()
+            .map(|(i, l)| LeddarRecord {
                 line: 0,
                 label: l,
                 session: None,
@@ -1354,10 +1367,8 @@ mod tests {
                 distances: [Some(1.25); N_CHANNELS],
                 amplitudes: None,
                 tags: Tags::new(),
-            })?;
-        }
-        w.finish()?;
-        let ds = Dataset::open(root)?;
+            });
+        let ds = leddar_only_dataset(dir.path(), records)?;
         assert_eq!(ds.leddar.map(|l| l.len()), Some(2));
         assert!(ds.camera.is_none());
         Ok(())
