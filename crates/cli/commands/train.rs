@@ -171,14 +171,9 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
             .rows
             .iter()
             .find(|row| row.epoch == outcome.best_epoch);
-        let kept = match cfg.train.monitor {
-            curb_model::config::Monitor::Last => {
-                format!("kept epoch {}, the last", outcome.best_epoch)
-            }
-            m => format!("best epoch {} by {}", outcome.best_epoch, m.describe()),
-        };
         outln!(
-            "{kept} (val loss {:.5}, val acc {:.4})",
+            "{} (val loss {:.5}, val acc {:.4})",
+            cfg.train.monitor.kept_epoch(outcome.best_epoch),
             row.map_or(f64::NAN, |row| row.val_loss),
             row.map_or(f64::NAN, |row| row.val_acc)
         )?;

@@ -211,9 +211,7 @@ impl AugmentConfig {
             gaussian_blur(dst, n, sigma.max(BLUR_SIGMA_MIN));
         }
     }
-}
 
-impl AugmentConfig {
     /// Whether [`AugmentConfig::apply_leddar`] changes anything.
     pub fn augments_leddar(&self) -> bool {
         self.enabled

@@ -254,6 +254,14 @@ impl Monitor {
         }
     }
 
+    /// How a run reports the epoch it kept, e.g. `best epoch 7 by val accuracy`.
+    pub fn kept_epoch(self, epoch: usize) -> String {
+        match self {
+            Monitor::Last => format!("kept epoch {epoch}, the last"),
+            m => format!("best epoch {epoch} by {}", m.describe()),
+        }
+    }
+
     /// The figure's name in messages.
     pub fn describe(self) -> &'static str {
         match self {
