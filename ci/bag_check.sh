@@ -34,6 +34,9 @@ CSV
 "$py" ci/bag_peer.py compare "$work/expected.json" "$work/scan" compressed scan
 "$bin" check --data "$work/cloud"
 cat > "$work/tiny.toml" <<'TOML'
+[data]
+sim_mix = 0
+
 [model]
 conv_channels = [4, 4, 4, 4, 4]
 ann_widths = [8, 8]

@@ -17,6 +17,7 @@ head_widths = [16]
 
 [data]
 val_fraction = 0.5
+sim_mix = 0
 
 [train]
 epochs = 1

@@ -6,7 +6,7 @@ use std::process::{Command, Stdio};
 
 use crate::util::{
     TINY, curbfuse_exits, curbfuse_fails, curbfuse_ok, read, read_json, simulated, tempdir,
-    tiny_config, write,
+    tiny_config, val_json, write,
 };
 
 /// A simulated dataset of `frames` frames in `dir/data`, and the tiny config in `dir/tiny.toml`.
@@ -120,7 +120,10 @@ fn without_data_the_builtin_default_is_simulated_at_the_configured_frame_interva
     let cfg = tmp.path().join("sparse.toml");
     write(
         &cfg,
-        format!("{TINY}\n[data]\nframes = 40\nsim_frame_interval_ms = 500\n"),
+        TINY.replace(
+            "[data]\n",
+            "[data]\nframes = 40\nsim_frame_interval_ms = 500\n",
+        ),
     );
     let c = cfg.display().to_string();
     let args = [
@@ -165,6 +168,67 @@ fn without_data_the_builtin_default_is_simulated_at_the_configured_frame_interva
     // The run reuses the dataset the second time.
     let again = stderr(curbfuse_exits(tmp.path(), &args, 0));
     assert!(!again.contains("simulating"), "{again}");
+}
+
+#[test]
+fn simulated_frames_mixed_into_a_directory_join_train_and_val_stays_its_own() {
+    let tmp = tempdir();
+    let data = simulated(tmp.path(), 40, 5);
+    let d = data.display().to_string();
+    let stderr = |o: std::process::Output| String::from_utf8_lossy(&o.stderr).into_owned();
+    let run = |name: &str, mix: &str| {
+        let cfg = tmp.path().join(format!("{name}.toml"));
+        write(&cfg, TINY.replace("sim_mix = 0", mix));
+        let c = cfg.display().to_string();
+        let args = [
+            "train", "--config", &c, "--data", &d, "--epochs", "1", "--name", name,
+        ];
+        stderr(curbfuse_exits(tmp.path(), &args, 0))
+    };
+    let split_line = |err: &str| {
+        err.lines()
+            .find(|l| l.starts_with("data: "))
+            .map(|l| l.split(';').next().unwrap_or("").to_string())
+    };
+    let alone = run("alone", "sim_mix = 0");
+    assert!(!alone.contains("simulated frames"), "{alone}");
+    // More simulated frames than the dataset has: their frame indices lie beyond its own.
+    let mixed = run("mixed", "sim_mix = 60\nsim_mix_seed = 4");
+    assert!(
+        mixed.contains("simulating the frames mixed into the train split"),
+        "{mixed}"
+    );
+    assert!(
+        mixed.contains("train also has 60 simulated frames"),
+        "{mixed}"
+    );
+    assert_eq!(
+        split_line(&mixed),
+        split_line(&alone),
+        "the dataset's own split is unchanged"
+    );
+    let sim = tmp.path().join(format!(
+        "runs/datasets/default-60-4-500ms-variety-sim{}",
+        curb_sim::SIM_VERSION
+    ));
+    assert!(
+        read(&sim.join("simulate.toml")).contains("enabled = true"),
+        "the variety switch"
+    );
+    // `val` recognizes the run's own dataset and evaluates its val split, as training did.
+    let best = tmp.path().join("runs/train/mixed/weights/best");
+    let (j, _) = val_json(tmp.path(), &best.display().to_string(), &d, &[]);
+    let trained = read_json(&tmp.path().join("runs/train/mixed/metrics.json"));
+    assert_eq!(j["selection"]["own_dataset"], true, "{j}");
+    assert_eq!(j["n"], trained["n"], "{j}\n{trained}");
+    assert_eq!(j["accuracy"], trained["accuracy"], "{j}\n{trained}");
+    // The simulated frames are made once.
+    let again = run("again", "sim_mix = 60\nsim_mix_seed = 4");
+    assert!(!again.contains("simulating"), "{again}");
+    assert!(
+        again.contains("train also has 60 simulated frames"),
+        "{again}"
+    );
 }
 
 /// Train `cfg` (4 epochs on `data`) twice uninterrupted and once killed after its first epoch
@@ -457,6 +521,7 @@ fn config_errors_exit_2_naming_the_key() {
         ("[model]\nconv_channels = []\n", "model.conv_channels"),
         ("[model]\nbranches = \"radar\"\n", "model.branches"),
         ("[data]\nval_fraction = 1.5\n", "data.val_fraction"),
+        ("[data]\nsim_mix = 5\n", "data.sim_mix"),
         ("[nope]\nx = 1\n", "nope"),
     ] {
         let p = tmp.path().join("bad.toml");

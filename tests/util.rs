@@ -5,8 +5,12 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-/// A few-second training config: tiny widths, 3 epochs, 2 threads, a fixed seed.
+/// A few-second training config: tiny widths, 3 epochs, 2 threads, a fixed seed, no simulated
+/// frames mixed in.
 pub const TINY: &str = r#"
+[data]
+sim_mix = 0
+
 [model]
 conv_channels = [4, 4, 4, 4, 4]
 batchnorm = false

@@ -125,7 +125,7 @@ pub(crate) mod training {
 
     use anyhow::Context;
     use curb_model::Error as ModelError;
-    use curb_model::config::TrainConfig;
+    use curb_model::config::{SimData, TrainConfig};
     use curb_model::train::{EpochRow, Observer};
 
     use crate::bad_input;
@@ -151,16 +151,25 @@ pub(crate) mod training {
     /// The dataset directory of a config: `data.dir`, or the cached simulated default (made now when
     /// missing).
     pub(crate) fn dataset_dir(cfg: &TrainConfig) -> anyhow::Result<PathBuf> {
-        if let Some(d) = cfg.data_dir() {
-            return Ok(d);
+        match cfg.data_dir() {
+            Some(d) => Ok(d),
+            None => sim_dataset_dir(&cfg.builtin_data(), "the built-in default dataset"),
         }
-        let frames = cfg.data.frames as u64;
-        let seed = cfg.data.sim_seed;
-        let interval = cfg.data.sim_frame_interval_ms;
+    }
+
+    /// The cached directory of a simulated dataset under `runs/datasets/`, simulated now when
+    /// missing (`what` names it in the message).
+    pub(crate) fn sim_dataset_dir(sim: &SimData, what: &str) -> anyhow::Result<PathBuf> {
+        let SimData {
+            frames,
+            seed,
+            interval_ms: interval,
+            variety,
+        } = *sim;
         // Keyed by the scene model's version too: a simulator that changed never reuses old frames.
         let version = curb_sim::SIM_VERSION;
-        let variety = if cfg.data.sim_variety { "-variety" } else { "" };
-        let name = format!("default-{frames}-{seed}-{interval}ms{variety}-sim{version}");
+        let tag = if variety { "-variety" } else { "" };
+        let name = format!("default-{frames}-{seed}-{interval}ms{tag}-sim{version}");
         let dir = PathBuf::from("runs").join("datasets").join(&name);
         if dir.join("dataset.toml").is_file() {
             return Ok(dir);
@@ -172,26 +181,28 @@ pub(crate) mod training {
         let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&tmp);
         eprintln!(
-            "simulating the built-in default dataset ({frames} frames, seed {seed}, one frame every \
-             {interval} ms{}) into {}",
-            if cfg.data.sim_variety {
+            "simulating {what} ({frames} frames, seed {seed}, one frame every {interval} ms{}) \
+             into {}",
+            if variety {
                 ", each walk with its own camera and Leddar unit"
             } else {
                 ""
             },
             dir.display()
         );
-        let mut bar = Progress::new("simulate", frames);
+        let mut bar = Progress::new("simulate", frames as u64);
         let mut sim_cfg = curb_sim::SimConfig {
             frame_interval_ms: interval,
             ..curb_sim::SimConfig::default()
         };
-        sim_cfg.variety.enabled = cfg.data.sim_variety;
-        let res = curb_sim::simulate(&sim_cfg, &tmp, frames, seed, &mut |done| bar.set(done, ""));
+        sim_cfg.variety.enabled = variety;
+        let res = curb_sim::simulate(&sim_cfg, &tmp, frames as u64, seed, &mut |done| {
+            bar.set(done, "")
+        });
         bar.finish();
         if let Err(e) = res {
             let _ = std::fs::remove_dir_all(&tmp);
-            return Err(anyhow::Error::new(e).context("simulating the default dataset"));
+            return Err(anyhow::Error::new(e).context(format!("simulating {what}")));
         }
         match std::fs::rename(&tmp, &dir) {
             Ok(()) => {}
@@ -269,23 +280,59 @@ pub(crate) mod training {
         PathBuf::from("runs").join("cache")
     }
 
-    /// Open, pair and split `data_dir` for `cfg`, building the frame cache with a progress bar.
+    /// Open, pair and split `data_dir` for `cfg`, building the frame cache with a progress bar;
+    /// then add the config's simulated frames to the train split (`data.sim_mix`), simulating
+    /// and caching them once.
     pub(crate) fn prepare(
         data_dir: &Path,
         cfg: &TrainConfig,
     ) -> anyhow::Result<curb_model::data::Prepared> {
+        let mut data = with_cache_bar(|progress| {
+            curb_model::data::Prepared::open(data_dir, cfg, &cache_dir(), progress)
+        })?;
+        if let Some(sim) = cfg.mixed_data() {
+            let dir =
+                sim_dataset_dir(&sim, "the frames mixed into the train split (data.sim_mix)")?;
+            with_cache_bar(|progress| data.mix_in(&dir, cfg, &cache_dir(), progress))?;
+        }
+        Ok(data)
+    }
+
+    /// What a run trains and validates on: `N samples (pairing), train A / val B`, and the
+    /// simulated frames mixed into train.
+    pub(crate) fn describe(data: &curb_model::data::Prepared) -> String {
+        let own = data.own_samples();
+        let mixed = data.samples.len() - own;
+        let mut s = format!(
+            "{own} samples ({}), train {} / val {}",
+            data.mode,
+            data.train.len() - mixed,
+            data.val.len()
+        );
+        if let Some(root) = data.mixed_root() {
+            s.push_str(&format!(
+                "; train also has {mixed} simulated frames ({})",
+                root.display()
+            ));
+        }
+        s
+    }
+
+    /// Run `f` with a progress callback that shows a frame-cache bar once the build starts.
+    fn with_cache_bar<T>(
+        f: impl FnOnce(&dyn Fn(usize, usize)) -> curb_model::Result<T>,
+    ) -> anyhow::Result<T> {
         let bar = std::cell::RefCell::new(None::<Progress>);
         let progress = |done: usize, total: usize| {
             let mut b = bar.borrow_mut();
             let p = b.get_or_insert_with(|| Progress::new("cache frames", total as u64));
             p.set(done as u64, "");
         };
-        let data = curb_model::data::Prepared::open(data_dir, cfg, &cache_dir(), &progress)
-            .map_err(model_err);
+        let out = f(&progress).map_err(model_err);
         if let Some(p) = bar.into_inner() {
             p.finish();
         }
-        data
+        out
     }
 
     /// Export `weights/best.ckpt` of a run to `best.onnx` (+ `model.json`) beside it, when this build

@@ -50,7 +50,15 @@ pub(crate) fn extra_rows(
             .filter(|&i| data.samples[i].leddar.is_some_and(|l| l < feats.len()))
             .collect()
     };
-    let (train, val) = (with_leddar(&data.train), with_leddar(&data.val));
+    // The baseline is fitted on the dataset's own train frames: mixed-in simulated samples
+    // index another dataset's Leddar frames.
+    let own: Vec<usize> = data
+        .train
+        .iter()
+        .copied()
+        .filter(|&i| i < data.own_samples())
+        .collect();
+    let (train, val) = (with_leddar(&own), with_leddar(&data.val));
     let leddar_of = |i: usize| data.samples[i].leddar.unwrap_or(0);
     let fit: Vec<_> = train
         .iter()
@@ -83,7 +91,7 @@ pub(crate) fn extra_rows(
 
 /// Run the command.
 pub(crate) fn run(args: Args) -> anyhow::Result<()> {
-    use crate::shared::training::{CliObserver, dataset_dir, model_err, prepare};
+    use crate::shared::training::{CliObserver, dataset_dir, describe, model_err, prepare};
     use curb_model::Branches;
 
     let mut cfg = match &args.config {
@@ -114,14 +122,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     let out = curb_model::train::next_run_dir(&args.project, &name, args.exist_ok);
     std::fs::create_dir_all(&out)?;
     let mut data = prepare(&data_dir, &cfg)?;
-    eprintln!(
-        "compare: {} samples ({}), train {} / val {} → {}",
-        data.samples.len(),
-        data.mode,
-        data.train.len(),
-        data.val.len(),
-        out.display()
-    );
+    eprintln!("compare: {} → {}", describe(&data), out.display());
     for w in &data.warnings {
         eprintln!("warning: {w}");
     }

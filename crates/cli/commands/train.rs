@@ -3,13 +3,17 @@
 //! Without `--data` (and no `data.dir` in the config) the built-in simulated dataset is made
 //! once under `runs/datasets/default-<frames>-<seed>-<interval>ms-sim<version>/` and reused
 //! (`<version>` is [`curb_sim::SIM_VERSION`], so data of an older simulator is never reused).
+//! With `--data DIR` the simulated frames of `data.sim_mix` are made and cached the same way and
+//! join the train split.
 use std::path::PathBuf;
 
 use curb_model::Branches;
 use curb_model::config::TrainConfig;
 
 use crate::bad_input;
-use crate::shared::training::{CliObserver, dataset_dir, export_best, model_err, prepare};
+use crate::shared::training::{
+    CliObserver, dataset_dir, describe, export_best, model_err, prepare,
+};
 
 /// Arguments of `curbfuse train`.
 #[derive(Debug, Clone, clap::Args)]
@@ -17,7 +21,8 @@ pub(crate) struct Args {
     /// Training config (TOML); keys it omits take their defaults.
     #[arg(long)]
     pub(crate) config: Option<PathBuf>,
-    /// Walker-dataset v1 directory (default: the config's `data.dir`, else the simulated default).
+    /// Walker-dataset v1 directory (default: the config's `data.dir`, else the simulated default);
+    /// its train split also gets `data.sim_mix` simulated frames of the widest variety.
     #[arg(long)]
     pub(crate) data: Option<PathBuf>,
     /// Epochs (overrides `train.epochs`, and turns `train.min_steps` off: the count is yours).
@@ -149,13 +154,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
         crate::shared::training::where_it_runs(cfg.train.device)
     );
     let mut data = prepare(&data_dir, &cfg)?;
-    eprintln!(
-        "data: {} samples ({}), train {} / val {}",
-        data.samples.len(),
-        data.mode,
-        data.train.len(),
-        data.val.len()
-    );
+    eprintln!("data: {}", describe(&data));
     for w in &data.warnings {
         eprintln!("warning: {w}");
     }

@@ -13,6 +13,8 @@
 //! | `data.sim_seed` | 0 | seed of the simulated default | |
 //! | `data.sim_frame_interval_ms` | 500 | time between the simulated default's frames: 100 keeps every frame of a 10 Hz walk, 500 every fifth (more scenes per frame) | 1..=10000 |
 //! | `data.sim_variety` | false | the simulated default draws each walk's camera and Leddar unit (`curb_sim::VarietyConfig`): the widest variety, for pre-training | |
+//! | `data.sim_mix` | 12000 | simulated frames of the widest variety (each walk its own camera and Leddar unit, `curb_sim::VarietyConfig`) added to the train split of a dataset directory, so that a few walks of one camera do not set what the network knows; val stays the directory's own. 0 = the directory's frames alone; unused on the built-in simulated default | 0 or 20..=1000000 |
+//! | `data.sim_mix_seed` | 1000 | seed of those simulated frames (scenes no default-seeded run trains or tests on) | |
 //! | `data.pairing` | auto | `auto`, `synchronized`, `by-label`, `camera-only`, `leddar-only` | |
 //! | `data.tolerance_ms` | 50 | synchronized pairing tolerance, ms | 0..=10000 |
 //! | `data.val_fraction` | 0.3 | share of sessions (frames) in val when no `split` column | 0.01..=0.9 |
@@ -86,6 +88,11 @@ pub struct DataSection {
     /// The simulated default draws each walk's camera and Leddar unit (the simulator's variety
     /// switch).
     pub sim_variety: bool,
+    /// Simulated frames of the widest variety added to the train split of a dataset directory
+    /// (0 = none; unused on the built-in simulated default).
+    pub sim_mix: usize,
+    /// Seed of the mixed-in simulated frames.
+    pub sim_mix_seed: u64,
     /// Pairing of camera and Leddar frames.
     pub pairing: PairingChoice,
     /// Synchronized pairing tolerance, milliseconds.
@@ -102,6 +109,8 @@ impl Default for DataSection {
             sim_seed: 0,
             sim_frame_interval_ms: 500,
             sim_variety: false,
+            sim_mix: 12_000,
+            sim_mix_seed: 1000,
             pairing: PairingChoice::Auto,
             tolerance_ms: 50,
             val_fraction: 0.3,
@@ -393,6 +402,12 @@ impl TrainConfig {
                 format!("must be in 20..=1000000, got {}", d.frames),
             ));
         }
+        if d.sim_mix != 0 && !(20..=1_000_000).contains(&d.sim_mix) {
+            return Err(cfg_err(
+                "data.sim_mix",
+                format!("must be 0 or in 20..=1000000, got {}", d.sim_mix),
+            ));
+        }
         if !(1..=10_000).contains(&d.sim_frame_interval_ms) {
             return Err(cfg_err(
                 "data.sim_frame_interval_ms",
@@ -602,6 +617,40 @@ impl TrainConfig {
     pub fn data_dir(&self) -> Option<PathBuf> {
         (!self.data.dir.is_empty()).then(|| PathBuf::from(&self.data.dir))
     }
+
+    /// The built-in simulated dataset the run trains on when no directory is configured.
+    pub fn builtin_data(&self) -> SimData {
+        SimData {
+            frames: self.data.frames,
+            seed: self.data.sim_seed,
+            interval_ms: self.data.sim_frame_interval_ms,
+            variety: self.data.sim_variety,
+        }
+    }
+
+    /// The simulated frames mixed into a dataset directory's train split (`data.sim_mix`), if
+    /// any: none on the built-in default, which is simulated already.
+    pub fn mixed_data(&self) -> Option<SimData> {
+        (self.data_dir().is_some() && self.data.sim_mix > 0).then_some(SimData {
+            frames: self.data.sim_mix,
+            seed: self.data.sim_mix_seed,
+            interval_ms: self.data.sim_frame_interval_ms,
+            variety: true,
+        })
+    }
+}
+
+/// A simulated dataset that a run uses: what the simulator makes it from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SimData {
+    /// Frames.
+    pub frames: usize,
+    /// Simulator seed.
+    pub seed: u64,
+    /// Time between frames of a walk, milliseconds.
+    pub interval_ms: u32,
+    /// Each walk draws its own camera and Leddar unit (the simulator's variety switch).
+    pub variety: bool,
 }
 
 /// Flatten a TOML value into `dotted.key = value` pairs (for config diffs).

@@ -23,9 +23,10 @@ pub struct Prepared {
     pub ds: Dataset,
     /// The pairing mode used.
     pub mode: PairingMode,
-    /// Samples (each with `split` set).
+    /// Samples (each with `split` set): the dataset's, then any mixed-in simulated ones
+    /// (see [`Prepared::mix_in`]).
     pub samples: Vec<Sample>,
-    /// Indices of train samples.
+    /// Indices of train samples (the mixed-in ones among them).
     pub train: Vec<usize>,
     /// Indices of val samples.
     pub val: Vec<usize>,
@@ -44,7 +45,22 @@ pub struct Prepared {
     pub run_split: RunSplit,
     /// Non-fatal findings (pairing, split, class balance).
     pub warnings: Vec<String>,
+    /// Simulated frames added to the train split (None = the dataset's frames alone).
+    mix: Option<Mix>,
 }
+
+/// Simulated frames added to the train split: their dataset and frame cache; their samples are
+/// `samples[start..]` of the [`Prepared`], with indices into this dataset.
+#[derive(Debug)]
+struct Mix {
+    ds: Dataset,
+    cache: Option<FrameCache>,
+    start: usize,
+}
+
+/// Mixed-in samples draw their augmentation from another stream than the dataset's samples of
+/// the same position.
+const MIX_STREAM: u64 = 0x4D49_5853_494D_0001;
 
 /// The pairing mode for a config and dataset; single-branch models use only their stream.
 pub fn pairing_mode(cfg: &TrainConfig, ds: &Dataset) -> PairingMode {
@@ -148,7 +164,65 @@ impl Prepared {
             seed: cfg.train.seed,
             run_split: settings,
             warnings,
+            mix: None,
         })
+    }
+
+    /// Add every frame of the (simulated) dataset at `dir` to the train split, paired as its
+    /// streams are (synchronized for the simulator's), with its own frame cache in
+    /// `cache_dir`. Val, the run's split record and every evaluation stay the dataset's own.
+    /// Returns the number of samples added.
+    pub fn mix_in(
+        &mut self,
+        dir: &Path,
+        cfg: &TrainConfig,
+        cache_dir: &Path,
+        progress: &dyn Fn(usize, usize),
+    ) -> Result<usize> {
+        if self.mix.is_some() {
+            return Err(Error::Data("a second dataset to mix in".into()));
+        }
+        let ds = Dataset::open(dir)?;
+        let branches = cfg.model.branches;
+        curb_data::selection::require_streams(&ds, branches)?;
+        let pairing = match branches {
+            Branches::Camera => PairingMode::CameraOnly,
+            Branches::Leddar => PairingMode::LeddarOnly,
+            Branches::Fusion => curb_data::pairing::default_mode(&ds),
+        };
+        let settings = RunSplit {
+            pairing,
+            both_streams: branches == Branches::Fusion,
+            val_fraction: cfg.data.val_fraction,
+            seed: cfg.train.seed,
+            dataset: ds.fingerprint(),
+        };
+        let mut added = curb_data::selection::select(&ds, &settings)?.samples;
+        for s in &mut added {
+            s.split = Some(Split::Train);
+        }
+        let cache = if branches.uses_camera() {
+            Some(FrameCache::open_or_build(&ds, cache_dir, progress)?)
+        } else {
+            None
+        };
+        let start = self.samples.len();
+        let n = added.len();
+        self.samples.extend(added);
+        self.train.extend(start..start + n);
+        self.mix = Some(Mix { ds, cache, start });
+        Ok(n)
+    }
+
+    /// The number of the dataset's own samples: `samples[..own_samples()]` (the rest are
+    /// mixed-in simulated frames, all in train).
+    pub fn own_samples(&self) -> usize {
+        self.mix.as_ref().map_or(self.samples.len(), |m| m.start)
+    }
+
+    /// The root of the mixed-in dataset, if there is one.
+    pub fn mixed_root(&self) -> Option<&Path> {
+        self.mix.as_ref().map(|m| m.ds.root.as_path())
     }
 
     /// Re-draw by-label partners for `epoch` (a no-op for other modes). Val samples keep a
@@ -160,8 +234,9 @@ impl Prepared {
         let s = seed
             .wrapping_mul(0x9E37_79B9_7F4A_7C15)
             .wrapping_add(epoch as u64 + 1);
+        let own = self.own_samples();
         curb_data::pairing::repair_by_label_with(
-            &mut self.samples,
+            &mut self.samples[..own],
             &self.ds,
             s,
             self.run_split.val_fraction,
@@ -182,8 +257,12 @@ impl Prepared {
     /// The cached (not augmented) gray frame of a sample (225·225 bytes), if it has one.
     pub fn gray(&self, sample: usize) -> Option<Vec<u8>> {
         let c = self.samples.get(sample)?.camera?;
+        let cache = match &self.mix {
+            Some(m) if sample >= m.start => m.cache.as_ref()?,
+            _ => self.cache.as_ref()?,
+        };
         let mut out = vec![0u8; curb_data::preprocess::IMAGE_PIXELS];
-        self.cache.as_ref()?.read_into(c, &mut out).ok()?;
+        cache.read_into(c, &mut out).ok()?;
         Some(out)
     }
 
@@ -200,17 +279,33 @@ impl Prepared {
             camera: self.has_camera(),
             leddar: self.has_leddar(),
         };
+        let augment = train_epoch.and(self.augment);
+        let own = self.own_samples();
         let loader = Loader::new(
             &self.ds,
-            &self.samples,
+            &self.samples[..own],
             self.cache.as_ref(),
             self.preprocess,
-            train_epoch.and(self.augment),
+            augment,
             inputs,
             self.seed,
         )?;
+        let mixed = match &self.mix {
+            Some(m) => Some(Loader::new(
+                &m.ds,
+                &self.samples[m.start..],
+                m.cache.as_ref(),
+                self.preprocess,
+                augment,
+                inputs,
+                self.seed ^ MIX_STREAM,
+            )?),
+            None => None,
+        };
         Ok(Batches {
             loader,
+            mixed,
+            own,
             epoch: train_epoch.unwrap_or(0) as u64,
         })
     }
@@ -219,13 +314,31 @@ impl Prepared {
 /// The batches of one pass (a training epoch or an evaluation); see [`Prepared::batches`].
 #[derive(Debug)]
 pub struct Batches<'a> {
+    /// The dataset's own samples.
     loader: Loader<'a>,
+    /// The mixed-in samples (indices from `own` on).
+    mixed: Option<Loader<'a>>,
+    own: usize,
     epoch: u64,
 }
 
 impl Batches<'_> {
-    /// Assemble the batch of `idx` (sample indices) into `out`, reusing its buffers.
+    /// Assemble the batch of `idx` (sample indices) into `out`, reusing its buffers: the
+    /// dataset's own samples in their order, then the mixed-in ones in theirs.
     pub fn fill(&self, idx: &[usize], out: &mut Batch) -> Result<()> {
-        Ok(self.loader.batch_into(idx, self.epoch, out)?)
+        let Some(mixed) = &self.mixed else {
+            return Ok(self.loader.batch_into(idx, self.epoch, out)?);
+        };
+        let (own, other): (Vec<usize>, Vec<usize>) = idx.iter().partition(|&&i| i < self.own);
+        self.loader.batch_into(&own, self.epoch, out)?;
+        if !other.is_empty() {
+            let local: Vec<usize> = other.iter().map(|&i| i - self.own).collect();
+            let part = mixed.batch(&local, self.epoch)?;
+            out.images.extend_from_slice(&part.images);
+            out.leddar.extend_from_slice(&part.leddar);
+            out.labels.extend_from_slice(&part.labels);
+            out.n += part.n;
+        }
+        Ok(())
     }
 }

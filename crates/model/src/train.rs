@@ -310,9 +310,9 @@ impl LogitsSource for ValSource<'_> {
     }
 }
 
-/// Evaluate a validation-mode `model` on the samples `idx` of `data` (frames from its cache),
-/// deciding at the default threshold, or at the threshold that reaches `target_recall` on
-/// these frames.
+/// Evaluate a validation-mode `model` on the samples `idx` of `data` (the dataset's own, frames
+/// from its cache), deciding at the default threshold, or at the threshold that reaches
+/// `target_recall` on these frames.
 pub fn evaluate_prepared(
     model: &FusionNet,
     data: &Prepared,
@@ -336,7 +336,7 @@ pub fn evaluate_prepared(
     Ok(eval::run(
         &mut src,
         &data.ds,
-        &data.samples,
+        &data.samples[..data.own_samples()],
         idx,
         data.cache(),
         &opts,

@@ -97,3 +97,61 @@ fn single_branch_batches_leave_the_other_input_empty() {
     assert!(b.leddar.is_empty());
     assert_eq!(b.images.len(), 4 * 225 * 225);
 }
+
+#[test]
+fn mixed_in_frames_join_train_only_and_batches_read_them_from_their_own_dataset() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (data, sim, cache) = (
+        tmp.path().join("data"),
+        tmp.path().join("sim"),
+        tmp.path().join("cache"),
+    );
+    dataset(&data);
+    curb_sim::simulate(&curb_sim::SimConfig::default(), &sim, 30, 9, &mut |_| {}).unwrap();
+    let mut cfg = TrainConfig::default();
+    cfg.augment.enabled = false;
+    let alone = Prepared::open(&data, &cfg, &cache, &|_, _| {}).unwrap();
+    let mut p = Prepared::open(&data, &cfg, &cache, &|_, _| {}).unwrap();
+    assert_eq!(p.mix_in(&sim, &cfg, &cache, &|_, _| {}).unwrap(), 30);
+    assert_eq!(p.own_samples(), alone.samples.len());
+    assert_eq!(p.samples.len(), alone.samples.len() + 30);
+    assert_eq!(p.val, alone.val, "val stays the dataset's own");
+    assert_eq!(p.run_split, alone.run_split, "the split record too");
+    assert_eq!(
+        p.train.len(),
+        alone.train.len() + 30,
+        "every mixed frame trains"
+    );
+    assert!(p.train.starts_with(&alone.train));
+    assert_eq!(p.mixed_root(), Some(sim.as_path()));
+
+    // A batch of own and mixed samples: the own ones first, as the dataset alone gives them,
+    // then the mixed ones as the simulated dataset alone gives them.
+    let own: Vec<usize> = alone.train.iter().copied().take(3).collect();
+    let first = p.own_samples();
+    let idx = [first + 4, own[0], first, own[1], own[2]];
+    let b = fill(&p, &idx, Some(0));
+    let o = fill(&alone, &own, Some(0));
+    let mut sim_cfg = cfg.clone();
+    sim_cfg.data.val_fraction = 0.01;
+    let s = Prepared::open(&sim, &sim_cfg, &cache, &|_, _| {}).unwrap();
+    let at = |k: usize| {
+        s.samples
+            .iter()
+            .position(|x| x.camera == p.samples[k].camera)
+            .unwrap()
+    };
+    let m = fill(&s, &[at(first + 4), at(first)], None);
+    assert_eq!(b.n, 5);
+    assert_eq!(b.images[..3 * 225 * 225], o.images[..]);
+    assert_eq!(b.images[3 * 225 * 225..], m.images[..]);
+    assert_eq!(b.leddar[..3 * 16], o.leddar[..]);
+    assert_eq!(b.leddar[3 * 16..], m.leddar[..]);
+    assert_eq!(b.labels[..3], o.labels[..]);
+    assert_eq!(b.labels[3..], m.labels[..]);
+    assert_eq!(p.gray(first).unwrap(), s.gray(at(first)).unwrap());
+    assert!(
+        p.mix_in(&sim, &cfg, &cache, &|_, _| {}).is_err(),
+        "one dataset mixes in"
+    );
+}
