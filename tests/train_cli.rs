@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
 use crate::util::{
-    TINY, curbfuse_exits, curbfuse_fails, curbfuse_ok, read, read_json, simulated, tempdir,
-    tiny_config, val_json, write,
+    TINY, curbfuse, curbfuse_exits, curbfuse_fails, curbfuse_ok, read, read_json, simulated,
+    tempdir, tiny_config, val_json, write,
 };
 
 /// A simulated dataset of `frames` frames in `dir/data`, and the tiny config in `dir/tiny.toml`.
@@ -623,4 +623,34 @@ fn compare_writes_one_row_per_model_and_the_igpr_baseline() {
     }
     assert!(read(&dir.join("compare.md")).contains("| igpr-baseline |"));
     assert!(out.contains("igpr-baseline"), "{out}");
+
+    // With simulated frames mixed in, the networks train on them too, but the iGPR baseline is
+    // fitted on the dataset's own train frames and scores as before.
+    let mixed = tmp.path().join("mixed.toml");
+    write(&mixed, read(&cfg).replace("sim_mix = 0", "sim_mix = 60"));
+    let out = curbfuse(
+        tmp.path(),
+        &[
+            "compare",
+            "--data",
+            &data.display().to_string(),
+            "--config",
+            &mixed.display().to_string(),
+            "--epochs",
+            "1",
+            "--name",
+            "m",
+        ],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("train also has 60 simulated frames"), "{err}");
+    let baseline = |csv: &str| {
+        csv.lines()
+            .find(|l| l.starts_with("igpr-baseline,"))
+            .map(str::to_string)
+    };
+    let m = read(&tmp.path().join("runs/compare/m/compare.csv"));
+    assert!(baseline(&csv).is_some(), "{csv}");
+    assert_eq!(baseline(&m), baseline(&csv), "{m}\n{csv}");
 }
