@@ -180,7 +180,9 @@ impl Prepared {
         progress: &dyn Fn(usize, usize),
     ) -> Result<usize> {
         if self.mix.is_some() {
-            return Err(Error::Data("a second dataset to mix in".into()));
+            return Err(Error::Data(
+                "only one dataset can be mixed into the train split".into(),
+            ));
         }
         let ds = Dataset::open(dir)?;
         let branches = cfg.model.branches;
