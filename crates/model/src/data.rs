@@ -62,6 +62,32 @@ struct Mix {
 /// the same position.
 const MIX_STREAM: u64 = 0x4D49_5853_494D_0001;
 
+/// The pairing and split settings of `cfg` on `ds` with pairing `mode`.
+fn run_split(cfg: &TrainConfig, ds: &Dataset, mode: PairingMode) -> RunSplit {
+    RunSplit {
+        pairing: mode,
+        // Fusion needs both members; a sample without a partner cannot be used.
+        both_streams: cfg.model.branches == Branches::Fusion,
+        val_fraction: cfg.data.val_fraction,
+        seed: cfg.train.seed,
+        dataset: ds.fingerprint(),
+    }
+}
+
+/// The frame cache of `ds` when the model reads the camera (built now when missing).
+fn frame_cache(
+    ds: &Dataset,
+    branches: Branches,
+    cache_dir: &Path,
+    progress: &dyn Fn(usize, usize),
+) -> Result<Option<FrameCache>> {
+    Ok(if branches.uses_camera() {
+        Some(FrameCache::open_or_build(ds, cache_dir, progress)?)
+    } else {
+        None
+    })
+}
+
 /// The pairing mode for a config and dataset; single-branch models use only their stream.
 pub fn pairing_mode(cfg: &TrainConfig, ds: &Dataset) -> PairingMode {
     match cfg.model.branches {
@@ -103,14 +129,7 @@ impl Prepared {
         let branches = cfg.model.branches;
         curb_data::selection::require_streams(&ds, branches)?;
         let mode = pairing_mode(cfg, &ds);
-        let settings = RunSplit {
-            pairing: mode,
-            // Fusion needs both members; a sample without a partner cannot be used.
-            both_streams: branches == Branches::Fusion,
-            val_fraction: cfg.data.val_fraction,
-            seed: cfg.train.seed,
-            dataset: ds.fingerprint(),
-        };
+        let settings = run_split(cfg, &ds, mode);
         let selection = curb_data::selection::select(&ds, &settings)?;
         let mut warnings = ds.warnings.clone();
         warnings.extend(selection.warnings.iter().cloned());
@@ -146,11 +165,7 @@ impl Prepared {
         warnings.sort();
         warnings.dedup();
 
-        let cache = if branches.uses_camera() {
-            Some(FrameCache::open_or_build(&ds, cache_dir, progress)?)
-        } else {
-            None
-        };
+        let cache = frame_cache(&ds, branches, cache_dir, progress)?;
         Ok(Prepared {
             ds,
             mode,
@@ -192,22 +207,11 @@ impl Prepared {
             Branches::Leddar => PairingMode::LeddarOnly,
             Branches::Fusion => curb_data::pairing::default_mode(&ds),
         };
-        let settings = RunSplit {
-            pairing,
-            both_streams: branches == Branches::Fusion,
-            val_fraction: cfg.data.val_fraction,
-            seed: cfg.train.seed,
-            dataset: ds.fingerprint(),
-        };
-        let mut added = curb_data::selection::select(&ds, &settings)?.samples;
+        let mut added = curb_data::selection::select(&ds, &run_split(cfg, &ds, pairing))?.samples;
         for s in &mut added {
             s.split = Some(Split::Train);
         }
-        let cache = if branches.uses_camera() {
-            Some(FrameCache::open_or_build(&ds, cache_dir, progress)?)
-        } else {
-            None
-        };
+        let cache = frame_cache(&ds, branches, cache_dir, progress)?;
         let start = self.samples.len();
         let n = added.len();
         self.samples.extend(added);
