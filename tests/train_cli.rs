@@ -389,6 +389,28 @@ fn a_weight_average_is_validated_kept_and_resumed() {
     );
 }
 
+#[test]
+fn branch_dropout_trains_other_weights_and_resumes_exactly() {
+    let tmp = tempdir();
+    let (data, _) = setup(tmp.path(), 48);
+    let d = data.display().to_string();
+    let four = TINY.replace("epochs = 3", "epochs = 4");
+    let cfg = four.replace("seed = 7", "seed = 7\nbranch_dropout = 0.3");
+    // The dropout draws come from (seed, epoch): a killed run resumes to the same weights.
+    let runs = check_resume(tmp.path(), &d, &cfg, "bd");
+    let plain = tmp.path().join("plain.toml");
+    write(&plain, &four);
+    curbfuse_ok(
+        tmp.path(),
+        &train_args(&d, &plain.display().to_string(), "plain"),
+    );
+    assert_ne!(
+        sections(&runs.join("bdfull/weights/last.ckpt")).0,
+        sections(&runs.join("plain/weights/last.ckpt")).0,
+        "branch dropout left the training unchanged"
+    );
+}
+
 /// The results.csv rows of a run as (epoch, val loss, val accuracy).
 fn val_rows(run: &Path) -> Vec<(usize, f64, f64)> {
     let csv = read(&run.join("results.csv"));
@@ -522,6 +544,7 @@ fn config_errors_exit_2_naming_the_key() {
         ("[model]\nbranches = \"radar\"\n", "model.branches"),
         ("[data]\nval_fraction = 1.5\n", "data.val_fraction"),
         ("[data]\nsim_mix = 5\n", "data.sim_mix"),
+        ("[train]\nbranch_dropout = 0.7\n", "train.branch_dropout"),
         ("[nope]\nx = 1\n", "nope"),
     ] {
         let p = tmp.path().join("bad.toml");

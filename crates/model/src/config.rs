@@ -30,6 +30,7 @@
 //! | `train.step_epochs` | 5 | step schedule: epochs between decays | ≥ 1 |
 //! | `train.gamma` | 0.1 | step schedule: decay factor | (0, 1] |
 //! | `train.grad_clip` | 5 | clip the gradient norm to this; 0 = off | ≥ 0 |
+//! | `train.branch_dropout` | 0 | fusion models: the probability that a training frame's camera features are zeroed before the head, and the same again for its Leddar features (never both), so that each branch must decide alone too; 0 = off | [0, 0.5] |
 //! | `train.monitor` | val_accuracy | what makes an epoch the run's `best` and what `patience` watches: `val_loss` (lowest), `val_accuracy` (highest at the decision threshold; ties to the lower val loss), `last` (the last epoch; no patience) | |
 //! | `train.patience` | 0 | stop after this many epochs without a gain in `monitor`; 0 = off | |
 //! | `train.save_period` | 0 | also keep every N-th epoch's weights as `weights/epoch<E>.ckpt`; 0 = off | |
@@ -195,6 +196,9 @@ pub struct TrainSection {
     pub gamma: f64,
     /// Gradient-norm clip (0 = off).
     pub grad_clip: f64,
+    /// Fusion models: probability that a training frame's camera features are zeroed before
+    /// the head, and the same again for its Leddar features (never both); 0 = off.
+    pub branch_dropout: f64,
     /// What makes an epoch the run's `best` (and what `patience` watches).
     pub monitor: Monitor,
     /// Early-stopping patience in epochs (0 = off).
@@ -305,6 +309,7 @@ impl Default for TrainSection {
             step_epochs: 5,
             gamma: 0.1,
             grad_clip: 5.0,
+            branch_dropout: 0.0,
             monitor: Monitor::ValAccuracy,
             patience: 0,
             save_period: 0,
@@ -465,6 +470,12 @@ impl TrainConfig {
             return Err(cfg_err(
                 "train.gamma",
                 format!("must be in (0, 1], got {}", t.gamma),
+            ));
+        }
+        if !(t.branch_dropout >= 0.0 && t.branch_dropout <= 0.5) {
+            return Err(cfg_err(
+                "train.branch_dropout",
+                format!("must be in [0, 0.5] (0 = off), got {}", t.branch_dropout),
             ));
         }
         if !(t.grad_clip >= 0.0 && t.grad_clip.is_finite()) {

@@ -244,6 +244,24 @@ impl FusionNet {
     /// When an input that the model's branches need is `None` (check with
     /// [`FusionNet::check_inputs`]).
     pub fn forward(&self, image: Option<Tensor<4>>, leddar: Option<Tensor<2>>) -> Tensor<2> {
+        self.forward_masked(image, leddar, None)
+    }
+
+    /// [`FusionNet::forward`] with each branch's features multiplied by a per-frame factor
+    /// before the head (training's branch dropout: 0 drops the branch for that frame, 1 keeps
+    /// it). `keep` is ignored unless the network has both branches.
+    ///
+    /// # Shapes
+    /// - `keep`: `([N, 1] camera, [N, 1] Leddar)`; the rest as in [`FusionNet::forward`]
+    ///
+    /// # Panics
+    /// As [`FusionNet::forward`].
+    pub fn forward_masked(
+        &self,
+        image: Option<Tensor<4>>,
+        leddar: Option<Tensor<2>>,
+        keep: Option<(Tensor<2>, Tensor<2>)>,
+    ) -> Tensor<2> {
         let mut feats = Vec::with_capacity(2);
         if let Some(cam) = &self.camera {
             let Some(image) = image else {
@@ -256,6 +274,13 @@ impl FusionNet {
                 panic!("FusionNet has a Leddar branch but got no leddar input")
             };
             feats.push(led.forward(leddar));
+        }
+        if let (Some((cam_keep, led_keep)), 2) = (keep, feats.len()) {
+            let led = feats.remove(1);
+            let cam = feats.remove(0);
+            let (cam_shape, led_shape) = (cam.shape(), led.shape());
+            feats.push(cam * cam_keep.expand(cam_shape));
+            feats.push(led * led_keep.expand(led_shape));
         }
         let mut x = if feats.len() == 1 {
             feats.remove(0)
@@ -331,6 +356,57 @@ mod tests {
                 assert_eq!(out.dims(), [3, 2]);
             }
         }
+    }
+
+    #[test]
+    fn a_dropped_branch_no_longer_reaches_the_logits() {
+        let device = Device::flex();
+        device.seed(3);
+        let net = tiny(Branches::Fusion).init(&device);
+        let n = 4;
+        let img = |v: f32| Tensor::<4>::full([n, 1, IMAGE_SIZE, IMAGE_SIZE], v, &device);
+        let led = |v: f32| Tensor::<2>::full([n, N_CHANNELS], v, &device);
+        let keep = |c: [f32; 4], l: [f32; 4]| {
+            Some((
+                Tensor::<2>::from_data(TensorData::new(c.to_vec(), [n, 1]), &device),
+                Tensor::<2>::from_data(TensorData::new(l.to_vec(), [n, 1]), &device),
+            ))
+        };
+        let vals = |t: Tensor<2>| t.into_data().try_into_vec::<f32>().unwrap_or_default();
+        let close = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-6);
+        // Keeping both branches of every frame is the plain forward.
+        let plain = vals(net.forward(Some(img(0.3)), Some(led(0.5))));
+        let kept =
+            vals(net.forward_masked(Some(img(0.3)), Some(led(0.5)), keep([1.0; 4], [1.0; 4])));
+        assert_eq!(plain.len(), 2 * n);
+        assert!(close(&plain, &kept));
+        // Frame 0 without its camera, frame 1 without its Leddar, frames 2 and 3 whole.
+        let mask = || keep([0.0, 1.0, 1.0, 1.0], [1.0, 0.0, 1.0, 1.0]);
+        let a = vals(net.forward_masked(Some(img(0.3)), Some(led(0.5)), mask()));
+        let other_image = vals(net.forward_masked(Some(img(-0.8)), Some(led(0.5)), mask()));
+        let other_leddar = vals(net.forward_masked(Some(img(0.3)), Some(led(2.5)), mask()));
+        assert!(
+            close(&a[..2], &other_image[..2]),
+            "frame 0 ignores its image"
+        );
+        assert!(
+            !close(&a[2..4], &other_image[2..4]),
+            "frame 1 sees its image"
+        );
+        assert!(
+            close(&a[2..4], &other_leddar[2..4]),
+            "frame 1 ignores its Leddar"
+        );
+        assert!(
+            !close(&a[..2], &other_leddar[..2]),
+            "frame 0 sees its Leddar"
+        );
+        assert!(!close(&a[4..], &other_image[4..]) && !close(&a[4..], &other_leddar[4..]));
+        // A single-branch network ignores the factors.
+        let cam = tiny(Branches::Camera).init(&device);
+        let x = vals(cam.forward(Some(img(0.3)), None));
+        let y = vals(cam.forward_masked(Some(img(0.3)), None, keep([0.0; 4], [0.0; 4])));
+        assert!(close(&x, &y));
     }
 
     #[test]

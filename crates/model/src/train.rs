@@ -22,8 +22,8 @@ use curb_data::{Branches, Label, Preprocess};
 use curb_fs::AtPath;
 use curb_report::Report;
 use curb_report::eval::{self, EvalOptions, Evaluation, LogitsSource, SourceError};
-use rand::SeedableRng;
 use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -241,16 +241,42 @@ fn to_vec_f32(t: Tensor<2>) -> Result<Vec<f32>> {
         .map_err(|e| Error::Internal(format!("reading a tensor: {e:?}")))
 }
 
+/// Per-frame keep factors `(camera, Leddar)` of one batch of `n` frames under branch dropout
+/// `p`: a frame's camera features are dropped (0) with probability `p`, else its Leddar
+/// features with probability `p`, else both are kept (1); never both dropped.
+pub fn branch_keep(rng: &mut ChaCha8Rng, n: usize, p: f64) -> (Vec<f32>, Vec<f32>) {
+    let (mut cam, mut led) = (vec![1.0f32; n], vec![1.0f32; n]);
+    for (c, l) in cam.iter_mut().zip(&mut led) {
+        let u: f64 = rng.random();
+        if u < p {
+            *c = 0.0;
+        } else if u < 2.0 * p {
+            *l = 0.0;
+        }
+    }
+    (cam, led)
+}
+
 /// One optimizer step: returns the updated model, the batch's mean loss and correct count.
+/// `keep` are the batch's branch-dropout factors (see [`branch_keep`]); `None` keeps both
+/// branches of every frame.
 pub fn train_step(
     model: FusionNet,
     optim: &mut ModuleOptimizer,
     batch: &Batch,
     lr: f64,
     device: &Device,
+    keep: Option<(Vec<f32>, Vec<f32>)>,
 ) -> Result<(FusionNet, f32, usize)> {
     let (img, led, y) = batch_tensors(batch, device);
-    let logits = model.forward(img, led);
+    let keep = keep.map(|(c, l)| {
+        let n = c.len();
+        (
+            Tensor::<2>::from_data(TensorData::new(c, [n, 1]), device),
+            Tensor::<2>::from_data(TensorData::new(l, [n, 1]), device),
+        )
+    });
+    let logits = model.forward_masked(img, led, keep);
     let loss = CrossEntropyLossConfig::new()
         .init(device)
         .forward(logits.clone(), y);
@@ -684,10 +710,14 @@ fn fit_epoch(
     let (mut loss_sum, mut correct, mut seen) = (0.0f64, 0usize, 0usize);
     let mut lr = 0.0;
     let batches = data.batches(Some(epoch))?;
+    let dropout = cfg.train.branch_dropout;
+    let mut drop = (dropout > 0.0 && run.model.branches() == Branches::Fusion)
+        .then(|| epoch_rng(cfg.train.seed, epoch, 0x4252_4450));
     for (k, chunk) in order.chunks(bs).take(steps).enumerate() {
         lr = cfg.lr_at(epoch, run.progress.step, spe);
         batches.fill(chunk, batch)?;
-        let (m, loss, ok) = train_step(run.model, &mut run.optim, batch, lr, &ctx.device)?;
+        let keep = drop.as_mut().map(|rng| branch_keep(rng, batch.n, dropout));
+        let (m, loss, ok) = train_step(run.model, &mut run.optim, batch, lr, &ctx.device, keep)?;
         run.model = m;
         if !loss.is_finite() {
             return Err(Error::NonFinite {
@@ -1007,6 +1037,37 @@ pub fn write_best_artifacts(run_dir: &Path, ev: &Evaluation, epoch: usize) -> Re
 mod tests {
     use super::*;
     use crate::config::Monitor;
+
+    #[test]
+    fn branch_dropout_drops_one_branch_at_its_rate_and_never_both() {
+        let mut rng = epoch_rng(5, 0, 1);
+        let n = 20_000;
+        let (cam, led) = branch_keep(&mut rng, n, 0.2);
+        assert_eq!((cam.len(), led.len()), (n, n));
+        assert!(cam.iter().chain(&led).all(|&k| k == 0.0 || k == 1.0));
+        assert!(
+            cam.iter().zip(&led).all(|(c, l)| c + l >= 1.0),
+            "never both"
+        );
+        let dropped = |v: &[f32]| v.iter().filter(|&&k| k == 0.0).count() as f64 / n as f64;
+        // 20 000 draws: the rate's standard error is 0.003.
+        assert!(
+            (dropped(&cam) - 0.2).abs() < 0.015,
+            "camera {}",
+            dropped(&cam)
+        );
+        assert!(
+            (dropped(&led) - 0.2).abs() < 0.015,
+            "Leddar {}",
+            dropped(&led)
+        );
+        let (cam, led) = branch_keep(&mut rng, 100, 0.0);
+        assert!(cam.iter().chain(&led).all(|&k| k == 1.0));
+        // The same seed and epoch give the same factors (a resumed run draws them again).
+        let a = branch_keep(&mut epoch_rng(5, 3, 1), 64, 0.3);
+        let b = branch_keep(&mut epoch_rng(5, 3, 1), 64, 0.3);
+        assert_eq!(a, b);
+    }
 
     fn row(epoch: usize, val_loss: f64, val_acc: f64) -> EpochRow {
         EpochRow {
