@@ -222,11 +222,15 @@ fn simulated_frames_mixed_into_a_directory_join_train_and_val_stays_its_own() {
     assert_eq!(j["selection"]["own_dataset"], true, "{j}");
     assert_eq!(j["n"], trained["n"], "{j}\n{trained}");
     assert_eq!(j["accuracy"], trained["accuracy"], "{j}\n{trained}");
-    // The simulated frames are made once.
-    let again = run("again", "sim_mix = 60\nsim_mix_seed = 4");
+    // The simulated frames are made once, and are the pool that each epoch's draw comes from.
+    let again = run(
+        "again",
+        "sim_mix = 60\nsim_mix_seed = 4\nsim_mix_per_epoch = 20",
+    );
     assert!(!again.contains("simulating"), "{again}");
     assert!(
-        again.contains("train also has 60 simulated frames"),
+        again.contains("train also has 60 simulated frames (")
+            && again.contains("), 20 of them drawn each epoch"),
         "{again}"
     );
 }
@@ -544,6 +548,7 @@ fn config_errors_exit_2_naming_the_key() {
         ("[model]\nbranches = \"radar\"\n", "model.branches"),
         ("[data]\nval_fraction = 1.5\n", "data.val_fraction"),
         ("[data]\nsim_mix = 5\n", "data.sim_mix"),
+        ("[data]\nsim_mix_per_epoch = 5\n", "data.sim_mix_per_epoch"),
         ("[train]\nbranch_dropout = 0.7\n", "train.branch_dropout"),
         ("[nope]\nx = 1\n", "nope"),
     ] {

@@ -314,6 +314,9 @@ pub(crate) mod training {
                 "; train also has {mixed} simulated frames ({})",
                 root.display()
             ));
+            if let Some(n) = data.mixed_per_epoch().filter(|&n| n < mixed) {
+                s.push_str(&format!(", {n} of them drawn each epoch"));
+            }
         }
         s
     }

@@ -126,7 +126,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     for w in &data.warnings {
         eprintln!("warning: {w}");
     }
-    if let Some(note) = cfg.scale_to(data.train.len()) {
+    if let Some(note) = cfg.scale_to(data.epoch_train_len()) {
         eprintln!("note: {note}");
     }
     let mut table = curb_report::ComparisonTable::default();

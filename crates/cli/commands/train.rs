@@ -159,7 +159,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
         eprintln!("warning: {w}");
     }
     let mut cfg = cfg;
-    if let Some(note) = cfg.scale_to(data.train.len()) {
+    if let Some(note) = cfg.scale_to(data.epoch_train_len()) {
         eprintln!("note: {note}");
     }
     let mut obs = CliObserver::new("");

@@ -14,6 +14,7 @@
 //! | `data.sim_frame_interval_ms` | 500 | time between the simulated default's frames: 100 keeps every frame of a 10 Hz walk, 500 every fifth (more scenes per frame) | 1..=10000 |
 //! | `data.sim_variety` | false | the simulated default draws each walk's camera and Leddar unit (`curb_sim::VarietyConfig`): the widest variety, for pre-training | |
 //! | `data.sim_mix` | 12000 | simulated frames of the widest variety (each walk its own camera and Leddar unit, `curb_sim::VarietyConfig`) added to the train split of a dataset directory, so that a few walks of one camera do not set what the network knows; val stays the directory's own. 0 = the directory's frames alone; unused on the built-in simulated default | 0 or 20..=1000000 |
+//! | `data.sim_mix_per_epoch` | 0 | of those, the frames each epoch trains on: a fresh draw every epoch (a function of `train.seed` and the epoch), so that a larger pool adds variety without making epochs longer. 0 = all of them every epoch | 0 or 20..=1000000 |
 //! | `data.sim_mix_seed` | 1000 | seed of those simulated frames (scenes no default-seeded run trains or tests on) | |
 //! | `data.pairing` | auto | `auto`, `synchronized`, `by-label`, `camera-only`, `leddar-only` | |
 //! | `data.tolerance_ms` | 50 | synchronized pairing tolerance, ms | 0..=10000 |
@@ -92,6 +93,9 @@ pub struct DataSection {
     /// Simulated frames of the widest variety added to the train split of a dataset directory
     /// (0 = none; unused on the built-in simulated default).
     pub sim_mix: usize,
+    /// Of the mixed-in frames, how many each epoch trains on (a fresh draw every epoch; 0 = all
+    /// of them every epoch).
+    pub sim_mix_per_epoch: usize,
     /// Seed of the mixed-in simulated frames.
     pub sim_mix_seed: u64,
     /// Pairing of camera and Leddar frames.
@@ -111,6 +115,7 @@ impl Default for DataSection {
             sim_frame_interval_ms: 500,
             sim_variety: false,
             sim_mix: 12_000,
+            sim_mix_per_epoch: 0,
             sim_mix_seed: 1000,
             pairing: PairingChoice::Auto,
             tolerance_ms: 50,
@@ -411,6 +416,12 @@ impl TrainConfig {
             return Err(cfg_err(
                 "data.sim_mix",
                 format!("must be 0 or in 20..=1000000, got {}", d.sim_mix),
+            ));
+        }
+        if d.sim_mix_per_epoch != 0 && !(20..=1_000_000).contains(&d.sim_mix_per_epoch) {
+            return Err(cfg_err(
+                "data.sim_mix_per_epoch",
+                format!("must be 0 or in 20..=1000000, got {}", d.sim_mix_per_epoch),
             ));
         }
         if !(1..=10_000).contains(&d.sim_frame_interval_ms) {

@@ -5,6 +5,9 @@ use std::path::Path;
 use curb_data::contract::RunSplit;
 use curb_data::loader::{Inputs, Loader};
 use curb_data::{AugmentConfig, Dataset, FrameCache, Label, PairingMode, Sample, Split};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
 
 use crate::config::{PairingChoice, TrainConfig};
 use crate::error::{Error, Result};
@@ -56,6 +59,8 @@ struct Mix {
     ds: Dataset,
     cache: Option<FrameCache>,
     start: usize,
+    /// Mixed samples each epoch trains on (0 or at least all of them = every one).
+    per_epoch: usize,
 }
 
 /// Mixed-in samples draw their augmentation from another stream than the dataset's samples of
@@ -185,8 +190,9 @@ impl Prepared {
 
     /// Add every frame of the (simulated) dataset at `dir` to the train split, paired as its
     /// streams are (synchronized for the simulator's), with its own frame cache in
-    /// `cache_dir`. Val, the run's split record and every evaluation stay the dataset's own.
-    /// Returns the number of samples added.
+    /// `cache_dir`; each epoch trains on `data.sim_mix_per_epoch` of them (see
+    /// [`Prepared::epoch_train`]). Val, the run's split record and every evaluation stay the
+    /// dataset's own. Returns the number of samples added.
     pub fn mix_in(
         &mut self,
         dir: &Path,
@@ -216,8 +222,52 @@ impl Prepared {
         let n = added.len();
         self.samples.extend(added);
         self.train.extend(start..start + n);
-        self.mix = Some(Mix { ds, cache, start });
+        self.mix = Some(Mix {
+            ds,
+            cache,
+            start,
+            per_epoch: cfg.data.sim_mix_per_epoch,
+        });
         Ok(n)
+    }
+
+    /// The mixed-in samples each epoch trains on, when that is fewer than all of them.
+    fn mix_draw(&self) -> Option<usize> {
+        let m = self.mix.as_ref()?;
+        let mixed = self.samples.len() - m.start;
+        (m.per_epoch > 0 && m.per_epoch < mixed).then_some(m.per_epoch)
+    }
+
+    /// The train samples of epoch `epoch` (0-based): every train sample of the dataset's own,
+    /// then the mixed-in ones, or a draw of `data.sim_mix_per_epoch` of them that is a pure
+    /// function of (`seed`, `epoch`), in index order.
+    pub fn epoch_train(&self, seed: u64, epoch: usize) -> Vec<usize> {
+        let (Some(take), Some(m)) = (self.mix_draw(), self.mix.as_ref()) else {
+            return self.train.clone();
+        };
+        let (own, mut mixed): (Vec<usize>, Vec<usize>) =
+            self.train.iter().partition(|&&i| i < m.start);
+        let mut rng = ChaCha8Rng::seed_from_u64(
+            seed ^ 0x4D49_5845_5045_5245 ^ (epoch as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+        );
+        let (drawn, _) = mixed.partial_shuffle(&mut rng, take);
+        drawn.sort_unstable();
+        let drawn = drawn.to_vec();
+        own.into_iter().chain(drawn).collect()
+    }
+
+    /// How many samples [`Prepared::epoch_train`] gives each epoch.
+    pub fn epoch_train_len(&self) -> usize {
+        match (self.mix_draw(), self.mix.as_ref()) {
+            (Some(take), Some(m)) => self.train.iter().filter(|&&i| i < m.start).count() + take,
+            _ => self.train.len(),
+        }
+    }
+
+    /// Mixed-in samples each epoch trains on (`None` without a mix).
+    pub fn mixed_per_epoch(&self) -> Option<usize> {
+        let m = self.mix.as_ref()?;
+        Some(self.mix_draw().unwrap_or(self.samples.len() - m.start))
     }
 
     /// The number of the dataset's own samples: `samples[..own_samples()]` (the rest are

@@ -685,9 +685,8 @@ fn fit_epoch(
     data.redraw(cfg.train.seed, epoch)?;
     let stage = cfg.stage(epoch);
     let mut order: Vec<usize> = data
-        .train
-        .iter()
-        .copied()
+        .epoch_train(cfg.train.seed, epoch)
+        .into_iter()
         .filter(|&i| stage.is_none_or(|s| s.accepts(&data.samples[i].tags)))
         .collect();
     if order.is_empty() {
@@ -702,7 +701,7 @@ fn fit_epoch(
         steps = steps.min(cfg.train.max_train_batches);
     }
     // The schedule's steps per epoch: that of the full train set, so stages do not bend it.
-    let mut spe = data.train.len().div_ceil(bs) as u64;
+    let mut spe = data.epoch_train_len().div_ceil(bs) as u64;
     if cfg.train.max_train_batches > 0 {
         spe = spe.min(cfg.train.max_train_batches as u64);
     }

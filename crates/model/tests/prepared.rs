@@ -154,4 +154,48 @@ fn mixed_in_frames_join_train_only_and_batches_read_them_from_their_own_dataset(
         p.mix_in(&sim, &cfg, &cache, &|_, _| {}).is_err(),
         "one dataset mixes in"
     );
+    // By default every epoch trains on the whole pool.
+    assert_eq!(p.epoch_train(0, 3), p.train);
+    assert_eq!(p.epoch_train_len(), p.train.len());
+    assert_eq!(p.mixed_per_epoch(), Some(30));
+
+    // 12 of the 30 each epoch: the own train frames whole, then a fresh draw of mixed ones.
+    cfg.data.sim_mix_per_epoch = 12;
+    let mut q = Prepared::open(&data, &cfg, &cache, &|_, _| {}).unwrap();
+    q.mix_in(&sim, &cfg, &cache, &|_, _| {}).unwrap();
+    assert_eq!(q.train, p.train, "the pool is the same");
+    assert_eq!(q.mixed_per_epoch(), Some(12));
+    let own_train = alone.train.len();
+    assert_eq!(q.epoch_train_len(), own_train + 12);
+    let mut seen = std::collections::BTreeSet::new();
+    let mut draws = Vec::new();
+    for epoch in 0..6 {
+        let e = q.epoch_train(5, epoch);
+        assert_eq!(e.len(), q.epoch_train_len());
+        assert_eq!(
+            e[..own_train],
+            alone.train[..],
+            "epoch {epoch}: the own frames"
+        );
+        let mixed = &e[own_train..];
+        assert!(mixed.windows(2).all(|w| w[0] < w[1]), "distinct, in order");
+        assert!(mixed.iter().all(|&i| i >= first && i < q.samples.len()));
+        assert_eq!(q.epoch_train(5, epoch), e, "a function of (seed, epoch)");
+        seen.extend(mixed.iter().copied());
+        draws.push(mixed.to_vec());
+    }
+    assert!(
+        draws.windows(2).any(|w| w[0] != w[1]),
+        "each epoch draws anew"
+    );
+    assert_ne!(
+        q.epoch_train(6, 0),
+        q.epoch_train(5, 0),
+        "another seed draws others"
+    );
+    assert!(
+        seen.len() > 12,
+        "the epochs reach beyond one draw: {}",
+        seen.len()
+    );
 }
