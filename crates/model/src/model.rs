@@ -362,10 +362,34 @@ mod tests {
     fn a_dropped_branch_no_longer_reaches_the_logits() {
         let device = Device::flex();
         device.seed(3);
-        let net = tiny(Branches::Fusion).init(&device);
+        // Wide enough that no branch is all dead ReLUs whatever weights the shared seed draws.
+        let wide = |b: Branches| {
+            tiny(b)
+                .with_conv_channels(vec![8, 8, 8, 8, 8])
+                .with_ann_widths(vec![32, 32])
+                .with_head_widths(vec![32])
+        };
+        let net = wide(Branches::Fusion).init(&device);
         let n = 4;
-        let img = |v: f32| Tensor::<4>::full([n, 1, IMAGE_SIZE, IMAGE_SIZE], v, &device);
-        let led = |v: f32| Tensor::<2>::full([n, N_CHANNELS], v, &device);
+        // Textured inputs (a ramp times `v`), so that ReLUs see both signs.
+        let ramp = |len: usize, v: f32| -> Vec<f32> {
+            (0..len)
+                .map(|i| v * ((i % 37) as f32 / 18.0 - 1.0))
+                .collect()
+        };
+        let px = n * IMAGE_SIZE * IMAGE_SIZE;
+        let img = |v: f32| {
+            Tensor::<4>::from_data(
+                TensorData::new(ramp(px, v), [n, 1, IMAGE_SIZE, IMAGE_SIZE]),
+                &device,
+            )
+        };
+        let led = |v: f32| {
+            Tensor::<2>::from_data(
+                TensorData::new(ramp(n * N_CHANNELS, v), [n, N_CHANNELS]),
+                &device,
+            )
+        };
         let keep = |c: [f32; 4], l: [f32; 4]| {
             Some((
                 Tensor::<2>::from_data(TensorData::new(c.to_vec(), [n, 1]), &device),
@@ -403,7 +427,7 @@ mod tests {
         );
         assert!(!close(&a[4..], &other_image[4..]) && !close(&a[4..], &other_leddar[4..]));
         // A single-branch network ignores the factors.
-        let cam = tiny(Branches::Camera).init(&device);
+        let cam = wide(Branches::Camera).init(&device);
         let x = vals(cam.forward(Some(img(0.3)), None));
         let y = vals(cam.forward_masked(Some(img(0.3)), None, keep([0.0; 4], [0.0; 4])));
         assert!(close(&x, &y));
