@@ -59,7 +59,7 @@ struct Mix {
     ds: Dataset,
     cache: Option<FrameCache>,
     start: usize,
-    /// Mixed samples each epoch trains on (0 or at least all of them = every one).
+    /// Mixed samples each epoch trains on (0, or at least their number: every one of them).
     per_epoch: usize,
 }
 

@@ -700,7 +700,8 @@ fn fit_epoch(
     if cfg.train.max_train_batches > 0 {
         steps = steps.min(cfg.train.max_train_batches);
     }
-    // The schedule's steps per epoch: that of the full train set, so stages do not bend it.
+    // The schedule's steps per epoch: that of the epoch's whole train set, so stages do not
+    // bend it.
     let mut spe = data.epoch_train_len().div_ceil(bs) as u64;
     if cfg.train.max_train_batches > 0 {
         spe = spe.min(cfg.train.max_train_batches as u64);
