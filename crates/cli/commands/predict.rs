@@ -364,8 +364,8 @@ fn dataset(
 
 /// Run the command.
 pub(crate) fn run(args: Args) -> anyhow::Result<()> {
-    // A dataset's frames run on one state per thread of the plan `val` runs; a single frame on
-    // a plan made for batch 1, with every thread inside its run.
+    // A plan made for batch 1: a dataset's frames run on one state per thread, a single frame
+    // with every thread inside its run.
     let threads = args.threads.max(1);
     let opts = if args.data.is_some() {
         InferOptions::frames(threads)

@@ -49,20 +49,14 @@ impl Default for InferOptions {
     }
 }
 
-/// Frames in one run of the plan that [`InferOptions::frames`] makes: tract reads the fully
-/// connected layers' weights once per run instead of once per frame, and each convolution
-/// still runs frame by frame from its own phase planes, so every frame's logits are those of
-/// a batch-1 run (the last run of a batch is zero-padded).
-pub const FRAMES_BATCH: usize = 8;
-
 impl InferOptions {
-    /// Many frames on `workers` threads: a plan made for [`FRAMES_BATCH`] frames, one state
-    /// per worker (what `val`, `predict --data` and `bench` run).
+    /// Many frames on `workers` threads: a plan made for batch 1, one state per worker (what
+    /// `val`, `predict --data` and `bench` run).
     pub fn frames(workers: usize) -> Self {
         InferOptions {
             threads: 1,
             workers: workers.max(1),
-            batch: Some(FRAMES_BATCH),
+            batch: Some(1),
             tract_conv: false,
         }
     }
