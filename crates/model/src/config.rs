@@ -13,9 +13,9 @@
 //! | `data.sim_seed` | 0 | seed of the simulated default | |
 //! | `data.sim_frame_interval_ms` | 500 | time between the simulated default's frames: 100 keeps every frame of a 10 Hz walk, 500 every fifth (more scenes per frame) | 1..=10000 |
 //! | `data.sim_variety` | false | the simulated default draws each walk's camera and Leddar unit (`curb_sim::VarietyConfig`): the widest variety, for pre-training | |
-//! | `data.sim_mix` | 12000 | simulated frames of the widest variety (each walk its own camera and Leddar unit, `curb_sim::VarietyConfig`) added to the train split of a dataset directory, so that a few walks of one camera do not set what the network knows; val stays the directory's own. 0 = the directory's frames alone; unused on the built-in simulated default | 0 or 20..=1000000 |
-//! | `data.sim_mix_per_epoch` | 0 | of those, the frames each epoch trains on: a fresh draw every epoch (a function of `train.seed` and the epoch), so that a larger pool adds variety without making epochs longer. 0 = all of them every epoch | 0 or 20..=1000000 |
-//! | `data.sim_mix_seed` | 1000 | seed of those simulated frames (scenes no default-seeded run trains or tests on) | |
+//! | `data.sim_mix` | 36000 | simulated frames of the widest variety (each walk its own camera and Leddar unit, `curb_sim::VarietyConfig`) added to the train split of a dataset directory, so that a few walks of one camera do not set what the network knows; val stays the directory's own. 0 = the directory's frames alone; unused on the built-in simulated default | 0 or 20..=1000000 |
+//! | `data.sim_mix_per_epoch` | 12000 | of those, the frames each epoch trains on: a fresh draw every epoch (a function of `train.seed` and the epoch), so that a larger pool adds variety without making epochs longer. 0 (or at least `sim_mix`) = all of them every epoch | 0 or 20..=1000000 |
+//! | `data.sim_mix_seed` | 2000 | seed of those simulated frames (scenes no default-seeded run trains or tests on) | |
 //! | `data.pairing` | auto | `auto`, `synchronized`, `by-label`, `camera-only`, `leddar-only` | |
 //! | `data.tolerance_ms` | 50 | synchronized pairing tolerance, ms | 0..=10000 |
 //! | `data.val_fraction` | 0.3 | share of sessions (frames) in val when no `split` column | 0.01..=0.9 |
@@ -114,9 +114,9 @@ impl Default for DataSection {
             sim_seed: 0,
             sim_frame_interval_ms: 500,
             sim_variety: false,
-            sim_mix: 12_000,
-            sim_mix_per_epoch: 0,
-            sim_mix_seed: 1000,
+            sim_mix: 36_000,
+            sim_mix_per_epoch: 12_000,
+            sim_mix_seed: 2000,
             pairing: PairingChoice::Auto,
             tolerance_ms: 50,
             val_fraction: 0.3,
