@@ -252,8 +252,7 @@ impl Prepared {
         );
         let (drawn, _) = mixed.partial_shuffle(&mut rng, take);
         drawn.sort_unstable();
-        let drawn = drawn.to_vec();
-        own.into_iter().chain(drawn).collect()
+        own.into_iter().chain(drawn.iter().copied()).collect()
     }
 
     /// How many samples [`Prepared::epoch_train`] gives each epoch.

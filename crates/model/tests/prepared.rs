@@ -154,7 +154,7 @@ fn mixed_in_frames_join_train_only_and_batches_read_them_from_their_own_dataset(
         p.mix_in(&sim, &cfg, &cache, &|_, _| {}).is_err(),
         "one dataset mixes in"
     );
-    // By default every epoch trains on the whole pool.
+    // A draw no smaller than the pool (the default 12 000 against 30 here) is the whole pool.
     assert_eq!(p.epoch_train(0, 3), p.train);
     assert_eq!(p.epoch_train_len(), p.train.len());
     assert_eq!(p.mixed_per_epoch(), Some(30));
