@@ -208,7 +208,7 @@ fn fine_tuning_starts_from_the_weights_and_keeps_frozen_parts() {
         "pf",
         &TINY.replace(
             "[model]\n",
-            "[preprocess.image]\nper_frame = true\n\n[model]\n",
+            "[preprocess.image]\nper_frame = false\n\n[model]\n",
         ),
     );
     assert!(err.contains("preprocess.image.per_frame"), "{err}");

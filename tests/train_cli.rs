@@ -324,6 +324,43 @@ fn check_resume(dir: &Path, data: &str, cfg_text: &str, tag: &str) -> PathBuf {
 }
 
 #[test]
+fn a_resume_whose_config_means_other_preprocessing_is_refused_naming_the_key() {
+    let tmp = tempdir();
+    let dir = tmp.path();
+    let data = simulated(dir, 40, 3).display().to_string();
+    let one = TINY.replace("epochs = 3", "epochs = 1");
+    let ranges = dir.join("ranges.toml");
+    write(
+        &ranges,
+        format!("{one}\n[preprocess.leddar]\ninput = \"ranges\"\n"),
+    );
+    curbfuse_ok(dir, &train_args(&data, &ranges.display().to_string(), "r"));
+    let stored = read(&dir.join("runs/train/r/config.toml"));
+    assert!(stored.contains("input = \"ranges\""), "{stored}");
+    // The same file without the line means the default ground profile, not what the weights
+    // were trained on.
+    let ground = dir.join("ground.toml");
+    write(&ground, &one);
+    let err = curbfuse_fails(
+        dir,
+        &[
+            "train",
+            "--resume",
+            "--name",
+            "r",
+            "--config",
+            &ground.display().to_string(),
+            "--no-export",
+        ],
+        2,
+    );
+    assert!(
+        err.contains("preprocess.leddar.input") && err.contains("ranges"),
+        "{err}"
+    );
+}
+
+#[test]
 fn resume_after_a_kill_reproduces_the_uninterrupted_run() {
     let tmp = tempdir();
     let (data, _) = setup(tmp.path(), 48);
@@ -440,10 +477,14 @@ fn val_rows(run: &Path) -> Vec<(usize, f64, f64)> {
 fn the_best_epoch_follows_the_monitor_and_every_nth_epoch_is_kept() {
     let tmp = tempdir();
     let data = simulated(tmp.path(), 96, 3).display().to_string();
-    // A rate at which the tiny net's val loss and val accuracy disagree on the best epoch.
-    let recipe = TINY
-        .replace("epochs = 3", "epochs = 6")
-        .replace("lr = 0.003", "lr = 0.01");
+    // A rate and inputs at which the tiny net's val loss and val accuracy disagree on the
+    // best epoch.
+    let recipe = format!(
+        "{}\n[preprocess.image]\nper_frame = false\n\n[preprocess.leddar]\ninput = \"ranges\"\n\n\
+         [augment]\ngamma = 0.0\n",
+        TINY.replace("epochs = 3", "epochs = 6")
+            .replace("lr = 0.003", "lr = 0.01")
+    );
     let mut best = Vec::new();
     for (name, monitor, label) in [
         ("loss", "val_loss", "val loss"),
@@ -605,7 +646,7 @@ fn a_non_finite_loss_stops_with_a_clear_message() {
     let cfg = tmp.path().join("nan.toml");
     write(
         &cfg,
-        format!("{TINY}\n[preprocess.image]\nmean = 0.0\nstd = 1e-45\n"),
+        format!("{TINY}\n[preprocess.image]\nper_frame = false\nmean = 0.0\nstd = 1e-45\n"),
     );
     let err = curbfuse_fails(
         tmp.path(),

@@ -15,7 +15,7 @@
 //! | `flip` | 0 | probability of a left–right mirror; 0 = off | [0, 1] |
 //! | `brightness` | 0.2 | offset in ±value × 255 | [0, 1] |
 //! | `contrast` | 0.2 | gain about mid-gray in [1 − value, 1 + value] | [0, 1] |
-//! | `gamma` | 0 | tone curve `v^γ` on [0, 1] after brightness/contrast, ln γ in ±ln(1 + value); 0 = off | [0, 3] |
+//! | `gamma` | 0.3 | tone curve `v^γ` on [0, 1] after brightness/contrast, ln γ in ±ln(1 + value) (another camera's transfer curve); 0 = off | [0, 3] |
 //! | `blur_prob` | 0.2 | probability of a blur | [0, 1] |
 //! | `blur_sigma_max` | 1.5 | blur σ drawn in [0.3, value], pixels | [0.3, 10] |
 //! | `leddar_bias_m` | 0 | one offset for all 16 ranges of a frame, drawn in ±value, metres | [0, 0.2] |
@@ -84,7 +84,7 @@ impl Default for AugmentConfig {
             flip: 0.0,
             brightness: 0.2,
             contrast: 0.2,
-            gamma: 0.0,
+            gamma: 0.3,
             blur_prob: 0.2,
             blur_sigma_max: 1.5,
             leddar_bias_m: 0.0,
@@ -336,6 +336,7 @@ mod tests {
             shear_deg: 0.0,
             brightness: 0.0,
             contrast: 0.0,
+            gamma: 0.0,
             blur_prob: 0.0,
             ..Default::default()
         }

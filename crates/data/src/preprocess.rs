@@ -8,7 +8,7 @@
 //! With `per_frame`, `mean` and `std` are the frame's own (over its 225·225 values scaled to
 //! [0, 1], the std at least 1/255), so the input is the same under any exposure or gain.
 //!
-//! Leddar, as ranges (the default): each channel distance `d` in metres, no echo →
+//! Leddar, as ranges (without `ground`): each channel distance `d` in metres, no echo →
 //! `no_echo_fill_m`; then `(min(d, clip_m) − offset_m) / scale_m`.
 //!
 //! Leddar, as a ground profile (`ground`, [`GroundProfile`]): each echo is placed in the ground
@@ -122,7 +122,9 @@ impl Default for LeddarPreprocess {
     }
 }
 
-/// Both preprocessing parameter sets; recorded in the run config and in the model metadata.
+/// Both preprocessing parameter sets; recorded in the model metadata. Their defaults (fixed
+/// standardization, the Leddar as ranges) are what a metadata field left out means; a training
+/// config states its own.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Preprocess {

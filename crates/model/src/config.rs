@@ -44,8 +44,10 @@
 //! | `train.target_recall` | none | choose the decision threshold on the val split that reaches this positive recall; it goes into the checkpoint and the export | (0, 1] |
 //! | `train.weights` | "" | start from this checkpoint's weights (fine-tuning a pre-trained model); "" = fresh weights | |
 //! | `train.freeze` | [] | parts kept fixed while fine-tuning: `camera`, `leddar`, `head` | |
-//! | `preprocess.*` | see `curb_data::Preprocess` (`preprocess.image.per_frame`: each frame by its own mean and std; `[preprocess.leddar.ground]`: the ground profile) | image/Leddar normalization | |
-//! | `augment.*` | see `curb_data::AugmentConfig` (on: ±2° rotation, ±2 % shift, ±3 % zoom, no shear, no mirror, ±20 % brightness/contrast, no gamma, blur p 0.2; no Leddar offset, noise or lost echoes) | augmentation of training batches | |
+//! | `preprocess.image.per_frame` | true | standardize each frame by its own mean and std; false = by `mean` and `std` (0.5, 0.5) | |
+//! | `preprocess.leddar.input` | ground | `ground`: heights above the pavement at fixed forward distances from the dataset's mounting geometry (`[preprocess.leddar.ground]`, see `curb_data::GroundProfile`); `ranges`: the 16 distances | |
+//! | `preprocess.*` | see [`preprocess::PreprocessSection`] and `curb_data::Preprocess` | image/Leddar normalization, recorded in the model's metadata | |
+//! | `augment.*` | see `curb_data::AugmentConfig` (on: ±2° rotation, ±2 % shift, ±3 % zoom, no shear, no mirror, ±20 % brightness/contrast, gamma ±ln 1.3, blur p 0.2; no Leddar offset, noise or lost echoes) | augmentation of training batches | |
 //! | `[[curriculum]]` | none | stages: `name`, `epochs`, `include`/`exclude` tag filters | |
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -55,6 +57,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::model::{Branches, FusionNetConfig};
+
+pub mod preprocess;
+pub use preprocess::{LeddarInput, PreprocessSection};
 
 /// Pairing choice in the config (`auto` = curb-data's default for the dataset).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -366,8 +371,8 @@ pub struct TrainConfig {
     pub model: ModelSection,
     /// `[train]`.
     pub train: TrainSection,
-    /// `[preprocess]`.
-    pub preprocess: curb_data::Preprocess,
+    /// `[preprocess]` (what a model records is [`PreprocessSection::resolve`]).
+    pub preprocess: PreprocessSection,
     /// `[augment]`: camera augmentation of training batches (curb-data's; never Leddar).
     pub augment: curb_data::AugmentConfig,
     /// `[[curriculum]]` stages; empty = all frames every epoch. When given, their epochs must
@@ -398,9 +403,14 @@ impl TrainConfig {
         Self::from_toml_str(&text, &path.display().to_string())
     }
 
-    /// The resolved config as TOML (what `config.toml` in the run directory holds).
+    /// The resolved config as TOML (what `config.toml` in the run directory holds; a ground
+    /// profile's parameters are written out even where they were left to their defaults).
     pub fn to_toml(&self) -> Result<String> {
-        toml::to_string(self).map_err(|e| Error::Internal(format!("config to TOML: {e}")))
+        let resolved = TrainConfig {
+            preprocess: self.preprocess.resolve().into(),
+            ..self.clone()
+        };
+        toml::to_string(&resolved).map_err(|e| Error::Internal(format!("config to TOML: {e}")))
     }
 
     /// Range checks; the error names the dotted key.
@@ -546,14 +556,9 @@ impl TrainConfig {
                 format!("{m}, or choose another with `--device`"),
             ));
         }
-        self.preprocess
-            .image
-            .check()
-            .map_err(|m| cfg_err("preprocess.image", m))?;
-        self.preprocess
-            .leddar
-            .check()
-            .map_err(|m| cfg_err("preprocess.leddar", m))?;
+        if let Err((key, m)) = self.preprocess.check() {
+            return Err(cfg_err(&key, m));
+        }
         if let Err((key, m)) = self.augment.check_field() {
             return Err(cfg_err(&key, m));
         }
@@ -698,7 +703,12 @@ fn flatten(prefix: &str, v: &toml::Value, out: &mut BTreeMap<String, String>) {
 pub fn diff(a: &TrainConfig, b: &TrainConfig) -> Vec<String> {
     let to_map = |c: &TrainConfig| {
         let mut m = BTreeMap::new();
-        if let Ok(v) = toml::Value::try_from(c) {
+        // Preprocessing as it resolves: a ground profile left at its defaults reads as written.
+        let c = TrainConfig {
+            preprocess: c.preprocess.resolve().into(),
+            ..c.clone()
+        };
+        if let Ok(v) = toml::Value::try_from(&c) {
             flatten("", &v, &mut m);
         }
         m
@@ -807,7 +817,7 @@ mod tests {
         assert_eq!(pre.model, fine.model);
         assert_eq!(pre.preprocess, fine.preprocess);
         assert_eq!(pre.augment, fine.augment, "the same camera augmentation");
-        assert!(pre.preprocess.image.per_frame && pre.augment.gamma > 0.0);
+        assert!(pre.preprocess.resolve().image.per_frame && pre.augment.gamma > 0.0);
         assert!(fine.train.lr < pre.train.lr && fine.train.warmup_steps > 0);
     }
 
@@ -823,7 +833,13 @@ mod tests {
         let c = TrainConfig::default();
         c.check()?;
         let back = TrainConfig::from_toml_str(&c.to_toml()?, "x")?;
-        assert_eq!(back, c);
+        // The written config states the ground profile the defaults leave implicit.
+        let resolved = TrainConfig {
+            preprocess: c.preprocess.resolve().into(),
+            ..c.clone()
+        };
+        assert_eq!(back, resolved);
+        assert_eq!(back.to_toml()?, c.to_toml()?);
         Ok(())
     }
 

@@ -179,7 +179,7 @@ impl Prepared {
             val,
             cache,
             uses_leddar: branches.uses_leddar(),
-            preprocess: cfg.preprocess,
+            preprocess: cfg.preprocess.resolve(),
             augment: Some(cfg.augment).filter(|a| a.enabled && branches.uses_camera()),
             seed: cfg.train.seed,
             run_split: settings,

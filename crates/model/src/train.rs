@@ -392,11 +392,14 @@ fn resume_from(
     let run_dir = paths.dir.as_path();
     let ck = Checkpoint::read(&paths.last())?;
     if ck.header.run_config != cfg_text {
-        let old: TrainConfig =
+        let mut old: TrainConfig =
             toml::from_str(&ck.header.run_config).map_err(|e| Error::Resume {
                 run: run_dir.to_path_buf(),
                 message: format!("its checkpoint config does not parse: {e}"),
             })?;
+        // What the weights were trained with is the checkpoint's preprocessing, whatever the
+        // defaults now make of its config text (checked below).
+        old.preprocess = ck.header.preprocess.into();
         // Where a run trains, and which epochs it keeps besides `best` and `last`, are not part
         // of its recipe: it resumes on any device and thread count, with any save period.
         let free = ["train.device:", "train.threads:", "train.save_period:"];
@@ -413,6 +416,19 @@ fn resume_from(
                 ),
             });
         }
+    }
+    // The checkpoint says what the run was trained with; a config that reads otherwise (one
+    // written before a default changed) must say it, or the run would go on with other inputs.
+    if let Some(d) = preprocess_diff(&ck.header.preprocess, cfg) {
+        return Err(Error::Resume {
+            run: run_dir.to_path_buf(),
+            message: format!(
+                "its weights were trained with other preprocessing than the config gives \
+                 (checkpoint → config): {d}; set those keys to the checkpoint's values in the run's \
+                 config.toml or the --config file (e.g. `[preprocess.image] per_frame = false`, `[preprocess.leddar] \
+                 input = \"ranges\"`)"
+            ),
+        });
     }
     // With a weight average, `model` holds the average and `train_model` the optimizer's
     // weights; without one, `model` is both.
@@ -495,17 +511,24 @@ fn pretrained(
             net_cfg.summary()
         )));
     }
-    if ck.header.preprocess != cfg.preprocess {
-        let theirs = TrainConfig {
-            preprocess: ck.header.preprocess,
-            ..cfg.clone()
-        };
+    if let Some(d) = preprocess_diff(&ck.header.preprocess, cfg) {
         return Err(refuse(format!(
-            "preprocessing differs from the config's (checkpoint → config): {}",
-            crate::config::diff(&theirs, cfg).join("; ")
+            "preprocessing differs from the config's (checkpoint → config): {d}"
         )));
     }
     ck.load_model(&file, device)
+}
+
+/// The `[preprocess]` keys where a checkpoint's preprocessing differs from the config's
+/// (`key: checkpoint → config`, `; `-joined), `None` when they are the same.
+fn preprocess_diff(theirs: &Preprocess, cfg: &TrainConfig) -> Option<String> {
+    (*theirs != cfg.preprocess.resolve()).then(|| {
+        let theirs = TrainConfig {
+            preprocess: (*theirs).into(),
+            ..cfg.clone()
+        };
+        crate::config::diff(&theirs, cfg).join("; ")
+    })
 }
 
 /// Keep the parts named in `train.freeze` fixed: their parameters take no gradient, so the
@@ -588,7 +611,7 @@ impl Ctx<'_> {
             format: "curbfuse-checkpoint".into(),
             writer_version: env!("CARGO_PKG_VERSION").into(),
             model: self.net_cfg.clone(),
-            preprocess: self.cfg.preprocess,
+            preprocess: self.cfg.preprocess.resolve(),
             preprocess_version: curb_data::preprocess::PREPROCESS_VERSION,
             run_config: self.cfg_text.clone(),
             run_id: self.run_id.clone(),
@@ -760,7 +783,7 @@ fn validate(
         &vm,
         data,
         &data.val,
-        ctx.cfg.preprocess,
+        ctx.cfg.preprocess.resolve(),
         &ctx.plain,
         ctx.cfg.train.target_recall,
     )?;

@@ -34,10 +34,14 @@ fn train_batches_are_augmented_per_epoch_and_val_batches_are_not() {
     assert_eq!(val.n, idx.len());
     assert_eq!(val.images.len(), idx.len() * 225 * 225);
     assert_eq!(val, fill(&p, &idx, None), "validation batches are fixed");
-    // The validation image is the cached frame, normalized (mean 0.5, std 0.5 by default).
+    // The validation image is the cached frame, normalized as the config says (by default by
+    // its own mean and standard deviation).
     let g = p.gray(idx[0]).unwrap();
+    let image = cfg.preprocess.resolve().image;
+    assert!(image.per_frame);
+    let expected = image.normalize(&curb_data::GrayFrame(g));
     assert!(
-        (val.images[1000] - (g[1000] as f32 / 255.0 - 0.5) / 0.5).abs() < 1e-6,
+        (val.images[1000] - expected[1000]).abs() < 1e-6,
         "val image = normalized cached frame"
     );
 
