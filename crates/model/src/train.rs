@@ -417,16 +417,16 @@ fn resume_from(
             });
         }
     }
-    // The checkpoint says what the run was trained with; a config that reads otherwise (one
-    // written before a default changed) must say it, or the run would go on with other inputs.
+    // The checkpoint says what the run was trained with; a config whose keys the defaults read
+    // otherwise must state them, or the run would go on with other inputs.
     if let Some(d) = preprocess_diff(&ck.header.preprocess, cfg) {
         return Err(Error::Resume {
             run: run_dir.to_path_buf(),
             message: format!(
                 "its weights were trained with other preprocessing than the config gives \
-                 (checkpoint → config): {d}; set those keys to the checkpoint's values in the run's \
-                 config.toml or the --config file (e.g. `[preprocess.image] per_frame = false`, `[preprocess.leddar] \
-                 input = \"ranges\"`)"
+                 (checkpoint → config): {d}; set those keys to the checkpoint's values in \
+                 the run's config.toml or the --config file (e.g. `[preprocess.image] \
+                 per_frame = false`, `[preprocess.leddar] input = \"ranges\"`)"
             ),
         });
     }
