@@ -406,11 +406,17 @@ impl TrainConfig {
     /// The resolved config as TOML (what `config.toml` in the run directory holds; a ground
     /// profile's parameters are written out even where they were left to their defaults).
     pub fn to_toml(&self) -> Result<String> {
-        let resolved = TrainConfig {
+        toml::to_string(&self.resolved())
+            .map_err(|e| Error::Internal(format!("config to TOML: {e}")))
+    }
+
+    /// The same config with `[preprocess]` as it resolves (a ground profile left to its
+    /// defaults stated), so that equal preprocessing reads the same in TOML and in diffs.
+    fn resolved(&self) -> TrainConfig {
+        TrainConfig {
             preprocess: self.preprocess.resolve().into(),
             ..self.clone()
-        };
-        toml::to_string(&resolved).map_err(|e| Error::Internal(format!("config to TOML: {e}")))
+        }
     }
 
     /// Range checks; the error names the dotted key.
@@ -703,12 +709,7 @@ fn flatten(prefix: &str, v: &toml::Value, out: &mut BTreeMap<String, String>) {
 pub fn diff(a: &TrainConfig, b: &TrainConfig) -> Vec<String> {
     let to_map = |c: &TrainConfig| {
         let mut m = BTreeMap::new();
-        // Preprocessing as it resolves: a ground profile left at its defaults reads as written.
-        let c = TrainConfig {
-            preprocess: c.preprocess.resolve().into(),
-            ..c.clone()
-        };
-        if let Ok(v) = toml::Value::try_from(&c) {
+        if let Ok(v) = toml::Value::try_from(c.resolved()) {
             flatten("", &v, &mut m);
         }
         m
@@ -834,11 +835,7 @@ mod tests {
         c.check()?;
         let back = TrainConfig::from_toml_str(&c.to_toml()?, "x")?;
         // The written config states the ground profile the defaults leave implicit.
-        let resolved = TrainConfig {
-            preprocess: c.preprocess.resolve().into(),
-            ..c.clone()
-        };
-        assert_eq!(back, resolved);
+        assert_eq!(back, c.resolved());
         assert_eq!(back.to_toml()?, c.to_toml()?);
         Ok(())
     }
