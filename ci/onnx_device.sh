@@ -7,7 +7,8 @@
 #      throwaway venv);
 #   4. `val` on the ONNX file (tract) gives the same report as on the burn weights;
 #   5. cross build for aarch64-unknown-linux-gnu (profile `device-ci`: dependencies at
-#      opt-level 0, to keep CI short) of the device binary (--no-default-features: no burn), then
+#      opt-level 0 but tract's core, data and linalg crates at 1, to keep CI short) of the
+#      device binary (--no-default-features: no burn), then
 #      `predict` under qemu-user (logits compared with x86_64's) and `val` (the same report).
 #      Installs the rustup target and Debian's cross gcc + qemu-user when they are missing.
 # Needs: python3 (venv), network for pip, rustup and apt. Uses CARGO_TARGET_DIR when set.

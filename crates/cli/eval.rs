@@ -19,8 +19,8 @@ pub(crate) struct OpenModel {
     pub(crate) run_split: Option<RunSplit>,
 }
 
-/// Open a model for evaluation in a device build (no burn): an `.onnx` under tract, a batch-1
-/// plan with one state per thread.
+/// Open a model for evaluation in a device build (no burn): an `.onnx` under tract, a plan for
+/// `curb_infer::FRAMES_BATCH` frames with one state per thread.
 #[cfg(not(feature = "train"))]
 pub(crate) fn open_model(path: &Path, threads: usize) -> anyhow::Result<OpenModel> {
     match open_onnx(path, threads)? {
@@ -32,8 +32,9 @@ pub(crate) fn open_model(path: &Path, threads: usize) -> anyhow::Result<OpenMode
     }
 }
 
-/// Open a model for evaluation: an `.onnx` under tract (a batch-1 plan, one state per thread;
-/// any `device` but `cpu` is refused for one), anything else as burn weights on `device`.
+/// Open a model for evaluation: an `.onnx` under tract (a plan for `curb_infer::FRAMES_BATCH`
+/// frames, one state per thread; any `device` but `cpu` is refused for one), anything else as
+/// burn weights on `device`.
 #[cfg(feature = "train")]
 pub(crate) fn open_model_on(
     path: &Path,

@@ -364,11 +364,11 @@ fn dataset(
 
 /// Run the command.
 pub(crate) fn run(args: Args) -> anyhow::Result<()> {
-    // A plan made for batch 1: a dataset's frames run on one state per thread, a single frame
-    // with every thread inside its run.
+    // A plan made for batch 1: a dataset's frames run one at a time on one state per thread
+    // (each frame's latency is its own run's), a single frame with every thread inside its run.
     let threads = args.threads.max(1);
     let opts = if args.data.is_some() {
-        InferOptions::frames(threads)
+        InferOptions::stream(threads)
     } else {
         InferOptions {
             threads,

@@ -23,4 +23,4 @@ pub mod runtime;
 pub use curb_data::contract::{self as meta, Branches, MODEL_IO_VERSION, ModelMeta};
 pub use curb_data::loader::Batch;
 pub use error::{Error, Result};
-pub use runtime::{InferOptions, NodeTime, OnnxModel};
+pub use runtime::{FRAMES_BATCH, InferOptions, NodeTime, OnnxModel};

@@ -49,15 +49,31 @@ impl Default for InferOptions {
     }
 }
 
+/// Frames in one run of the plan that [`InferOptions::frames`] makes: tract reads the fully
+/// connected layers' weights once per run instead of once per frame, and each convolution
+/// still runs frame by frame from its own phase planes, so every frame's logits are those of
+/// a batch-1 run (the last run of a batch is zero-padded).
+pub const FRAMES_BATCH: usize = 8;
+
 impl InferOptions {
-    /// Many frames on `workers` threads: a plan made for batch 1, one state per worker (what
-    /// `val`, `predict --data` and `bench` run).
+    /// Many frames on `workers` threads: a plan made for [`FRAMES_BATCH`] frames, one state
+    /// per worker (what `val` and `bench` run).
     pub fn frames(workers: usize) -> Self {
         InferOptions {
             threads: 1,
             workers: workers.max(1),
-            batch: Some(1),
+            batch: Some(FRAMES_BATCH),
             tract_conv: false,
+        }
+    }
+
+    /// Frames one at a time on `workers` threads: a plan made for batch 1, one state per
+    /// worker (what `predict --data` runs, so that each frame's latency is that of its own
+    /// run, as on a device).
+    pub fn stream(workers: usize) -> Self {
+        InferOptions {
+            batch: Some(1),
+            ..Self::frames(workers)
         }
     }
 }

@@ -344,6 +344,43 @@ fn workers_return_every_frame_in_order_on_every_plan() -> Result<()> {
 }
 
 #[test]
+fn frames_and_stream_plans_fix_their_batch_and_give_every_frame() -> Result<()> {
+    let dir = tmp();
+    let path = write_model(dir.path(), &spec(Branches::Fusion))?;
+    let pre = Preprocess::default();
+    let geometry = LeddarGeometry::default();
+    // 11 frames: one whole run of the frames plan and a padded one.
+    let mut batch = Batch::new();
+    let mut want = Vec::new();
+    for k in 0..11 {
+        let (f, l) = (frame(k), leddar(k));
+        batch.push(Branches::Fusion, &pre, Some(&f), Some(&l), &geometry)?;
+        let img = pre.image.normalize(&f);
+        want.push(expected(
+            Branches::Fusion,
+            &img,
+            &pre.leddar.apply(&l, &geometry),
+        ));
+    }
+    for workers in [1, 3] {
+        for (opts, fixed) in [
+            (InferOptions::frames(workers), curb_infer::FRAMES_BATCH),
+            (InferOptions::stream(workers), 1),
+        ] {
+            let mut m = OnnxModel::load(&path, opts)?;
+            assert_eq!(m.fixed_batch(), Some(fixed), "{opts:?}");
+            assert_eq!(m.workers(), workers, "{opts:?}");
+            let got = m.run(&batch)?;
+            assert_eq!(got.len(), want.len(), "{opts:?}");
+            for (g, w) in got.iter().zip(&want) {
+                assert_close(*g, *w);
+            }
+        }
+    }
+    Ok(())
+}
+
+#[test]
 fn fixed_batch_models_run_in_chunks() -> Result<()> {
     let dir = tmp();
     let mut s = spec(Branches::Leddar);

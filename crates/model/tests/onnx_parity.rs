@@ -148,6 +148,18 @@ fn check(branches: Branches, batchnorm: bool, seed: u64) -> R<f32> {
             }
         }
     }
+    // The plan `val` and `predict --data` run (several frames a run, the last one padded; two
+    // workers) gives every frame the very bits of the batch-1 plan that `predict` runs.
+    let mut frames = OnnxModel::load(&path, InferOptions::frames(2))?;
+    assert_eq!(frames.fixed_batch(), Some(curb_infer::FRAMES_BATCH));
+    for batch in [&random, &real] {
+        let bits = |v: Vec<[f32; 2]>| v.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            bits(frames.run(batch)?),
+            bits(models[1].run(batch)?),
+            "{branches} bn={batchnorm}: the frames plan differs from the batch-1 plan"
+        );
+    }
     assert!(
         worst <= TOL,
         "{branches} bn={batchnorm}: max |burn - tract| = {worst:e} > {TOL:e}"

@@ -1,8 +1,8 @@
 //! `curbfuse bench onnx --model FILE.onnx`: tract latency at batch 1 (median, p99) and throughput
-//! on batches of 32 frames (a batch-1 plan, one state per worker thread, as `val` and `predict
-//! --data` run; and for comparison a plan made for batch 32), on deterministic pseudo-random
-//! inputs. bench/ort_bench.py measures onnxruntime on
-//! the same file for the side-by-side ratio.
+//! on batches of 32 frames (a plan for `curb_infer::FRAMES_BATCH` frames, one state per worker
+//! thread, as `val` runs; and for comparison a plan made for batch 32), on deterministic
+//! pseudo-random inputs. bench/ort_bench.py measures onnxruntime on the same file for the
+//! side-by-side ratio.
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -20,7 +20,8 @@ pub(crate) struct Args {
     #[arg(long)]
     model: PathBuf,
     /// Threads: the batch-1 latency runs one frame with this many tract threads, the
-    /// throughput this many workers with one frame each (1 = the device default).
+    /// throughput this many workers, each on its own share of the frames (1 = the device
+    /// default).
     #[arg(long, default_value_t = 1)]
     threads: usize,
     /// Write the figures as JSON (`{"batch1_median_ms", "batch1_p99_ms", "batch32_fps",
@@ -44,7 +45,8 @@ pub(crate) struct BenchResult {
     pub(crate) batch1_median_ms: f64,
     /// 99th-percentile batch-1 latency, milliseconds (plan specialized to batch 1).
     pub(crate) batch1_p99_ms: f64,
-    /// Frames per second on batches of 32: the batch-1 plan, one state per worker.
+    /// Frames per second on batches of 32: the plan `val` runs (`curb_infer::FRAMES_BATCH`
+    /// frames a run), one state per worker.
     pub(crate) batch32_fps: f64,
     /// Threads (of one run for the latency, workers for the throughput).
     pub(crate) threads: usize,
@@ -118,9 +120,10 @@ pub(crate) fn throughput32(model: &mut OnnxModel) -> anyhow::Result<f64> {
 }
 
 /// Measure the model at `path`: batch-1 latency with a plan specialized to batch 1 (what
-/// `predict` runs on a device), throughput on batches of 32 with that plan and one state per
-/// worker (what `val` and `predict --data` run), and for comparison batch-1 latency of the
-/// symbolic-batch plan and throughput of a plan specialized to 32.
+/// `predict` runs on a device), throughput on batches of 32 with the plan for
+/// `curb_infer::FRAMES_BATCH` frames and one state per worker (what `val` runs), and for
+/// comparison batch-1 latency of the symbolic-batch plan and throughput of a plan specialized
+/// to 32.
 pub(crate) fn measure(
     path: &Path,
     threads: usize,
@@ -163,7 +166,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     outln!(
         "tract {} ({} model, {} thread(s), {} build, {} convolution): batch 1 median {:.3} ms, \
          p99 {:.3} ms \
-         ({:.0} frames/s); batches of 32 {:.1} frames/s (batch-1 plan, {} worker(s)); \
+         ({:.0} frames/s); batches of 32 {:.1} frames/s (plan for {} frames, {} worker(s)); \
          for comparison: batch 1 on the symbolic-batch plan {:.3} ms, a plan for batch 32 \
          {:.1} frames/s",
         args.model.display(),
@@ -175,6 +178,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
         r.batch1_p99_ms,
         1e3 / r.batch1_median_ms.max(1e-9),
         r.batch32_fps,
+        curb_infer::FRAMES_BATCH,
         r.threads,
         r.batch1_symbolic_median_ms,
         r.batch32_plan_fps
