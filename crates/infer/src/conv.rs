@@ -342,6 +342,96 @@ pub struct PlaneConv {
     /// Plane offset of every tap.
     taps: Arc<Vec<usize>>,
     zero: Arc<Tensor>,
+    /// The weights `[C_out, C_in·k·k]` row-major, when the convolution runs as a direct loop
+    /// (see [`DIRECT_MAX_DEPTH`]) instead of on the matrix kernel.
+    direct: Option<Arc<Vec<f32>>>,
+}
+
+/// Largest depth (`C_in·k·k`) run as a direct loop over output pixels: with so few taps the
+/// matrix kernel's tiles are mostly overhead (FusionNet's first convolution, depth 9, ran at
+/// about a fifth of the second's rate there). Each output is still one chain of fused
+/// multiply-adds from zero in tap order, then the bias and the post-ops in order, as the
+/// matrix kernel computes it.
+pub const DIRECT_MAX_DEPTH: usize = 27;
+
+/// Whether this machine fuses multiply-adds in hardware (the direct loop needs it to give the
+/// matrix kernel's values at its speed).
+fn hardware_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(target_arch = "aarch64")]
+    {
+        true
+    }
+    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
+    {
+        false
+    }
+}
+
+/// Pixels of one block of the direct loop (a whole number of vectors on every target).
+const DIRECT_BLOCK: usize = 64;
+
+/// One channel's outputs at pixels `p0..p0 + N` by the direct loop: `out[j]` =
+/// post(Σ_t planes[taps[t] + p0 + j] · w[t]), the sum one chain of fused multiply-adds from
+/// zero in tap order; `post` is `(0, v)`: + v, `(1, v)`: max(·, v), `(2, v)`: · v, in order.
+/// `N` is known at compile time so that the accumulators stay in vector registers.
+#[multiversion(targets("x86_64+avx512f+avx512bw", "x86_64+avx2+fma", "aarch64+neon"))]
+fn direct_block<const N: usize>(
+    planes: &[f32],
+    taps: &[usize],
+    w: &[f32],
+    p0: usize,
+    post: &[(u8, f32)],
+    out: &mut [f32],
+) {
+    let mut acc = [0f32; N];
+    for (&tap, &wv) in taps.iter().zip(w) {
+        let src: &[f32; N] = planes[tap + p0..][..N]
+            .try_into()
+            .unwrap_or_else(|_| unreachable!());
+        for (a, &x) in acc.iter_mut().zip(src) {
+            *a = x.mul_add(wv, *a);
+        }
+    }
+    for &(op, v) in post {
+        match op {
+            0 => acc.iter_mut().for_each(|a| *a += v),
+            1 => acc.iter_mut().for_each(|a| *a = a.max(v)),
+            _ => acc.iter_mut().for_each(|a| *a *= v),
+        }
+    }
+    out[..N].copy_from_slice(&acc);
+}
+
+/// [`direct_block`] for the last pixels of an image, fewer than [`DIRECT_BLOCK`].
+fn direct_tail(
+    planes: &[f32],
+    taps: &[usize],
+    w: &[f32],
+    p0: usize,
+    post: &[(u8, f32)],
+    out: &mut [f32],
+) {
+    let mut acc = [0f32; DIRECT_BLOCK];
+    let acc = &mut acc[..out.len()];
+    for (&tap, &wv) in taps.iter().zip(w) {
+        for (a, &x) in acc.iter_mut().zip(&planes[tap + p0..]) {
+            *a = x.mul_add(wv, *a);
+        }
+    }
+    for &(op, v) in post {
+        for a in acc.iter_mut() {
+            *a = match op {
+                0 => *a + v,
+                1 => a.max(v),
+                _ => *a * v,
+            };
+        }
+    }
+    out.copy_from_slice(acc);
 }
 
 impl PartialEq for PlaneConv {
@@ -449,6 +539,13 @@ impl PlaneConv {
         let w = weights.clone().into_shape(&[geom.c_out, depth])?;
         let packed = b_pack.prepare_one(&w, 1, 0)?;
         let taps = Arc::new(geom.tap_offsets());
+        let direct = (kernel.is_none() && depth <= DIRECT_MAX_DEPTH && hardware_fma())
+            .then(|| {
+                w.try_as_plain_ram()?
+                    .as_slice::<f32>()
+                    .map(|v| Arc::new(v.to_vec()))
+            })
+            .transpose()?;
         Ok(PlaneConv {
             geom,
             mmm,
@@ -459,10 +556,11 @@ impl PlaneConv {
             post,
             taps,
             zero: Arc::new(tensor0(0f32)),
+            direct,
         })
     }
 
-    /// Name of the matrix kernel this convolution runs on.
+    /// Name of the matrix kernel this convolution runs on (when it is not the direct loop).
     pub fn kernel_name(&self) -> &str {
         self.mmm.name()
     }
@@ -553,7 +651,11 @@ impl Op for PlaneConv {
             g.w,
             g.ho,
             g.wo,
-            self.mmm.name(),
+            if self.direct.is_some() {
+                "direct loop"
+            } else {
+                self.mmm.name()
+            },
             self.post
                 .iter()
                 .map(PostOp::name)
@@ -628,18 +730,70 @@ impl PlaneConv {
             #[allow(unsafe_code)]
             _ => unsafe { self.mmm.allocate_scratch_space() },
         };
-        // SAFETY: every value of `y` is written by the matrix kernel's store, image by image.
+        // SAFETY: every value of `y` is written, image by image, by the matrix kernel's store
+        // or by the direct loop.
         #[allow(unsafe_code)]
-        let y = unsafe { Tensor::uninitialized::<f32>(&[batch, g.c_out, g.ho, g.wo])? };
+        let mut y = unsafe { Tensor::uninitialized::<f32>(&[batch, g.c_out, g.ho, g.wo])? };
         let xn = g.c_in * g.h * g.w;
         let mut planes = std::mem::take(&mut buf.planes);
         for img in 0..batch {
             g.split(&xs[img * xn..][..xn], &mut planes);
-            planes = self.run_image(planes, &y, img, &mut *scratch)?;
+            match &self.direct {
+                Some(w) => {
+                    let mut view = y.try_as_plain_ram_mut()?;
+                    let ys = view.as_slice_mut::<f32>()?;
+                    let (m, n) = (g.m(), g.c_out);
+                    self.run_direct(&planes, w, &mut ys[img * n * m..][..n * m])?;
+                }
+                None => planes = self.run_image(planes, &y, img, &mut *scratch)?,
+            }
         }
         buf.planes = planes;
         buf.scratch = Some(scratch);
         Ok(tvec!(y.into_tvalue()))
+    }
+}
+
+impl PlaneConv {
+    /// One image's output `y` (`[C_out, Ho·Wo]`) by the direct loop from its phase `planes`,
+    /// with the weights `w` (`[C_out, C_in·k·k]`): block by block of pixels, every channel of a
+    /// block while its taps' planes are in the first-level cache.
+    fn run_direct(&self, planes: &[f32], w: &[f32], y: &mut [f32]) -> TractResult<()> {
+        let (m, depth, n) = (self.geom.m(), self.geom.depth(), self.geom.c_out);
+        let value = |t: &Tensor, c: usize| -> TractResult<f32> {
+            Ok(t.try_as_plain_ram()?.as_slice::<f32>()?[c])
+        };
+        // Per channel: the bias, then the post-ops, in the matrix kernel's order.
+        let per = 1 + self.post.len();
+        let mut post = Vec::with_capacity(n * per);
+        for c in 0..n {
+            post.push((0u8, value(&self.bias, c)?));
+            for p in &self.post {
+                post.push(match p {
+                    PostOp::Relu => (1, 0.0),
+                    PostOp::Mul(v) => (2, value(v, c)?),
+                    PostOp::Add(v) => (0, value(v, c)?),
+                });
+            }
+        }
+        for p0 in (0..m).step_by(DIRECT_BLOCK) {
+            let len = DIRECT_BLOCK.min(m - p0);
+            for c in 0..n {
+                let (wc, pc) = (&w[c * depth..][..depth], &post[c * per..][..per]);
+                let out = &mut y[c * m + p0..][..len];
+                if len == DIRECT_BLOCK {
+                    direct_block::<DIRECT_BLOCK>(planes, &self.taps, wc, p0, pc, out);
+                } else {
+                    direct_tail(planes, &self.taps, wc, p0, pc, out);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether this convolution runs as the direct loop rather than on the matrix kernel.
+    pub fn is_direct(&self) -> bool {
+        self.direct.is_some()
     }
 }
 
@@ -1114,6 +1268,77 @@ mod tests {
                 }
             }
         }
+        Ok(())
+    }
+
+    #[test]
+    fn the_direct_loop_gives_the_matrix_kernels_values() -> TractResult<()> {
+        // FusionNet's first convolution (depth 9) and a depth-27 one with all post-ops, on the
+        // direct loop and on the matrix kernel PlaneConv would otherwise choose.
+        for (c_in, side, c_out) in [(1, 225, 24), (3, 31, 10)] {
+            let ho = (side + 2 - 3) / 2 + 1;
+            let g = PlaneGeom {
+                c_in,
+                c_out,
+                k: 3,
+                stride: 2,
+                pad: 1,
+                h: side,
+                w: side,
+                ho,
+                wo: ho,
+            };
+            let w = Tensor::from_shape(&[c_out, c_in, 3, 3], &noise(c_out * c_in * 9, 4))?;
+            let b = tensor1(&noise(c_out, 5));
+            let post = vec![
+                PostOp::Relu,
+                PostOp::Mul(Arc::new(tensor1(&noise(c_out, 6)))),
+                PostOp::Add(Arc::new(tensor1(&noise(c_out, 7)))),
+            ];
+            let n = c_in * side * side;
+            let x = Tensor::from_shape(&[2, c_in, side, side], &noise(2 * n, 8))?.into_tvalue();
+            let direct = PlaneConv::new(g, &w, &b, post.clone())?;
+            assert_eq!(direct.is_direct(), hardware_fma(), "{g:?}");
+            let name = direct.kernel_name().to_string();
+            let tiles = PlaneConv::with_kernel(g, &w, &b, post, Some(&name))?;
+            assert!(!tiles.is_direct());
+            let run = |op: &PlaneConv| -> TractResult<Vec<f32>> {
+                let y = op.eval(&EvalContext::out_of_plan(), tvec!(x.clone()))?;
+                Ok(y[0].try_as_plain_ram()?.as_slice::<f32>()?.to_vec())
+            };
+            let (a, t) = (run(&direct)?, run(&tiles)?);
+            assert_eq!(a.len(), 2 * c_out * ho * ho);
+            let worst = a
+                .iter()
+                .zip(&t)
+                .map(|(p, q)| (p - q).abs())
+                .fold(0f32, f32::max);
+            let same = a
+                .iter()
+                .zip(&t)
+                .filter(|(p, q)| p.to_bits() == q.to_bits())
+                .count();
+            eprintln!(
+                "{g:?} on {name}: {same} of {} values the same bits, max diff {worst:e}",
+                a.len()
+            );
+            assert!(worst <= 1e-5, "{g:?}: max diff {worst:e}");
+        }
+        // One tap more than the direct loop takes: the matrix kernel.
+        let g = PlaneGeom {
+            c_in: 4,
+            c_out: 8,
+            k: 3,
+            stride: 2,
+            pad: 1,
+            h: 9,
+            w: 9,
+            ho: 5,
+            wo: 5,
+        };
+        assert!(g.depth() > DIRECT_MAX_DEPTH);
+        let w = Tensor::from_shape(&[8, 4, 3, 3], &noise(288, 9))?;
+        assert!(!PlaneConv::new(g, &w, &tensor1(&noise(8, 10)), vec![])?.is_direct());
         Ok(())
     }
 
