@@ -22,6 +22,10 @@
 //! the values agree with tract's convolution (bit for bit on this machine's kernels; the
 //! tests allow 1e-5).
 //!
+//! A convolution of at most [`DIRECT_MAX_DEPTH`] taps per output runs as a direct loop over
+//! blocks of pixels from the same planes instead, with the same chain of fused multiply-adds:
+//! with so few taps the matrix kernel's tiles are mostly overhead.
+//!
 //! [`fuse_convs`] rewrites a decluttered model: every 2-D `Conv` it can serve (float, NCHW, one
 //! group, square kernel, one stride, no dilation, constant weights and bias), with the
 //! element-wise chain that follows it (`max(·, 0)`, a per-channel or scalar `mul` and `add`, as
@@ -374,10 +378,11 @@ fn hardware_fma() -> bool {
 /// Pixels of one block of the direct loop (a whole number of vectors on every target).
 const DIRECT_BLOCK: usize = 64;
 
-/// One channel's outputs at pixels `p0..p0 + N` by the direct loop: `out[j]` =
-/// post(Σ_t planes[taps[t] + p0 + j] · w[t]), the sum one chain of fused multiply-adds from
-/// zero in tap order; `post` is `(0, v)`: + v, `(1, v)`: max(·, v), `(2, v)`: · v, in order.
-/// `N` is known at compile time so that the accumulators stay in vector registers.
+/// One channel's outputs at pixels `p0..p0 + out.len()` (at most `N`) by the direct loop:
+/// `out[j]` = post(Σ_t planes[taps[t] + p0 + j] · w[t]), the sum one chain of fused
+/// multiply-adds from zero in tap order; `post` is `(0, v)`: + v, `(1, v)`: max(·, v), `(2, v)`: · v, in order.
+/// `N` is known at compile time so that the accumulators stay in vector registers; `planes`
+/// holds `N` values past the last tap's last pixel.
 #[multiversion(targets("x86_64+avx512f+avx512bw", "x86_64+avx2+fma", "aarch64+neon"))]
 fn direct_block<const N: usize>(
     planes: &[f32],
@@ -403,35 +408,8 @@ fn direct_block<const N: usize>(
             _ => acc.iter_mut().for_each(|a| *a *= v),
         }
     }
-    out[..N].copy_from_slice(&acc);
-}
-
-/// [`direct_block`] for the last pixels of an image, fewer than [`DIRECT_BLOCK`].
-fn direct_tail(
-    planes: &[f32],
-    taps: &[usize],
-    w: &[f32],
-    p0: usize,
-    post: &[(u8, f32)],
-    out: &mut [f32],
-) {
-    let mut acc = [0f32; DIRECT_BLOCK];
-    let acc = &mut acc[..out.len()];
-    for (&tap, &wv) in taps.iter().zip(w) {
-        for (a, &x) in acc.iter_mut().zip(&planes[tap + p0..]) {
-            *a = x.mul_add(wv, *a);
-        }
-    }
-    for &(op, v) in post {
-        for a in acc.iter_mut() {
-            *a = match op {
-                0 => *a + v,
-                1 => a.max(v),
-                _ => *a * v,
-            };
-        }
-    }
-    out.copy_from_slice(acc);
+    let n = out.len();
+    out.copy_from_slice(&acc[..n]);
 }
 
 impl PartialEq for PlaneConv {
@@ -570,9 +548,10 @@ impl PlaneConv {
         &self.geom
     }
 
-    /// Length of the phase-plane buffer: the planes and one panel past them.
+    /// Length of the phase-plane buffer: the planes and one panel (or one block of the direct
+    /// loop) past them.
     fn planes_buffer_len(&self) -> usize {
-        self.geom.planes_len() + self.a_format.r
+        self.geom.planes_len() + self.a_format.r.max(DIRECT_BLOCK)
     }
 
     /// Multiply one image's phase `planes` into image `img` of `y` (`[N, C_out, Ho, Wo]`);
@@ -781,11 +760,7 @@ impl PlaneConv {
             for c in 0..n {
                 let (wc, pc) = (&w[c * depth..][..depth], &post[c * per..][..per]);
                 let out = &mut y[c * m + p0..][..len];
-                if len == DIRECT_BLOCK {
-                    direct_block::<DIRECT_BLOCK>(planes, &self.taps, wc, p0, pc, out);
-                } else {
-                    direct_tail(planes, &self.taps, wc, p0, pc, out);
-                }
+                direct_block::<DIRECT_BLOCK>(planes, &self.taps, wc, p0, pc, out);
             }
         }
         Ok(())

@@ -278,6 +278,25 @@ fn two_threads_give_the_same_logits() -> Result<()> {
     Ok(())
 }
 
+/// `n` fusion frames in one batch (default preprocessing) and the logits each should give.
+fn fusion_frames(n: u32) -> Result<(Batch, Vec<[f32; 2]>)> {
+    let pre = Preprocess::default();
+    let geometry = LeddarGeometry::default();
+    let mut batch = Batch::new();
+    let mut want = Vec::new();
+    for k in 0..n {
+        let (f, l) = (frame(k), leddar(k));
+        batch.push(Branches::Fusion, &pre, Some(&f), Some(&l), &geometry)?;
+        let img = pre.image.normalize(&f);
+        want.push(expected(
+            Branches::Fusion,
+            &img,
+            &pre.leddar.apply(&l, &geometry),
+        ));
+    }
+    Ok((batch, want))
+}
+
 #[test]
 fn workers_return_every_frame_in_order_on_every_plan() -> Result<()> {
     let dir = tmp();
@@ -289,18 +308,7 @@ fn workers_return_every_frame_in_order_on_every_plan() -> Result<()> {
     let pre = Preprocess::default();
     let geometry = LeddarGeometry::default();
     // 7 frames: shares of uneven size, and a last run of a fixed-batch plan that is padded.
-    let mut batch = Batch::new();
-    let mut want = Vec::new();
-    for k in 0..7 {
-        let (f, l) = (frame(k), leddar(k));
-        batch.push(Branches::Fusion, &pre, Some(&f), Some(&l), &geometry)?;
-        let img = pre.image.normalize(&f);
-        want.push(expected(
-            Branches::Fusion,
-            &img,
-            &pre.leddar.apply(&l, &geometry),
-        ));
-    }
+    let (batch, want) = fusion_frames(7)?;
     let plans = [
         (&path, None),
         (&path, Some(1)),
@@ -347,21 +355,8 @@ fn workers_return_every_frame_in_order_on_every_plan() -> Result<()> {
 fn frames_and_stream_plans_fix_their_batch_and_give_every_frame() -> Result<()> {
     let dir = tmp();
     let path = write_model(dir.path(), &spec(Branches::Fusion))?;
-    let pre = Preprocess::default();
-    let geometry = LeddarGeometry::default();
     // 11 frames: one whole run of the frames plan and a padded one.
-    let mut batch = Batch::new();
-    let mut want = Vec::new();
-    for k in 0..11 {
-        let (f, l) = (frame(k), leddar(k));
-        batch.push(Branches::Fusion, &pre, Some(&f), Some(&l), &geometry)?;
-        let img = pre.image.normalize(&f);
-        want.push(expected(
-            Branches::Fusion,
-            &img,
-            &pre.leddar.apply(&l, &geometry),
-        ));
-    }
+    let (batch, want) = fusion_frames(11)?;
     for workers in [1, 3] {
         for (opts, fixed) in [
             (InferOptions::frames(workers), curb_infer::FRAMES_BATCH),
