@@ -353,17 +353,17 @@ pub struct PlaneConv {
 
 /// Largest depth (`C_in·k·k`) run as a direct loop over output pixels: with so few taps the
 /// matrix kernel's tiles are mostly overhead (FusionNet's first convolution, depth 9, ran at
-/// about a fifth of the second's rate there). Each output is still one chain of fused
+/// about a quarter of the second's rate there). Each output is still one chain of fused
 /// multiply-adds from zero in tap order, then the bias and the post-ops in order, as the
 /// matrix kernel computes it.
 pub const DIRECT_MAX_DEPTH: usize = 27;
 
-/// Whether this machine fuses multiply-adds in hardware (the direct loop needs it to give the
-/// matrix kernel's values at its speed).
+/// Whether this machine fuses multiply-adds in vector hardware that the direct loop is built
+/// for (AVX2 with FMA, or NEON): it needs them to give the matrix kernel's values at its speed.
 fn hardware_fma() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        std::arch::is_x86_feature_detected!("fma")
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
     }
     #[cfg(target_arch = "aarch64")]
     {
@@ -380,9 +380,9 @@ const DIRECT_BLOCK: usize = 64;
 
 /// One channel's outputs at pixels `p0..p0 + out.len()` (at most `N`) by the direct loop:
 /// `out[j]` = post(Σ_t planes[taps[t] + p0 + j] · w[t]), the sum one chain of fused
-/// multiply-adds from zero in tap order; `post` is `(0, v)`: + v, `(1, v)`: max(·, v), `(2, v)`: · v, in order.
-/// `N` is known at compile time so that the accumulators stay in vector registers; `planes`
-/// holds `N` values past the last tap's last pixel.
+/// multiply-adds from zero in tap order; `post` is `(0, v)`: + v, `(1, v)`: max(·, v),
+/// `(2, v)`: · v, in order. `N` is known at compile time so that the accumulators stay in
+/// vector registers; `planes` holds `N` values past the last tap's last pixel.
 #[multiversion(targets("x86_64+avx512f+avx512bw", "x86_64+avx2+fma", "aarch64+neon"))]
 fn direct_block<const N: usize>(
     planes: &[f32],
