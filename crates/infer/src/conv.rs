@@ -346,9 +346,61 @@ pub struct PlaneConv {
     /// Plane offset of every tap.
     taps: Arc<Vec<usize>>,
     zero: Arc<Tensor>,
-    /// The weights `[C_out, C_in·k·k]` row-major, when the convolution runs as a direct loop
-    /// (see [`DIRECT_MAX_DEPTH`]) instead of on the matrix kernel.
-    direct: Option<Arc<Vec<f32>>>,
+    /// What the direct loop needs, when the convolution runs as one (see
+    /// [`DIRECT_MAX_DEPTH`]) instead of on the matrix kernel.
+    direct: Option<Arc<Direct>>,
+}
+
+/// One element-wise step after the direct loop's sum, with its channel's value.
+#[derive(Debug, Clone, Copy)]
+enum Step {
+    /// `y + v`.
+    Add(f32),
+    /// `max(y, v)`.
+    Max(f32),
+    /// `y · v`.
+    Mul(f32),
+}
+
+/// The direct loop's operands, laid out once when the op is made.
+#[derive(Debug)]
+struct Direct {
+    /// The weights `[C_out, C_in·k·k]`, row-major.
+    weights: Vec<f32>,
+    /// `[C_out, 1 + post-ops]`: each channel's bias, then its post-ops, in the matrix kernel's
+    /// order.
+    steps: Vec<Step>,
+}
+
+impl Direct {
+    /// The operands for `weights` (`[C_out, C_in·k·k]`), `bias` (`[C_out]`) and `post`.
+    fn new(weights: &Tensor, bias: &Tensor, post: &[PostOp]) -> TractResult<Self> {
+        let values = |t: &Tensor| -> TractResult<Vec<f32>> {
+            Ok(t.try_as_plain_ram()?.as_slice::<f32>()?.to_vec())
+        };
+        let bias = values(bias)?;
+        // Each post-op as its step and the value of every channel.
+        type MakeStep = fn(f32) -> Step;
+        let post: Vec<(MakeStep, Vec<f32>)> = post
+            .iter()
+            .map(|p| {
+                Ok(match p {
+                    PostOp::Relu => (Step::Max as MakeStep, vec![0.0; bias.len()]),
+                    PostOp::Mul(v) => (Step::Mul as MakeStep, values(v)?),
+                    PostOp::Add(v) => (Step::Add as MakeStep, values(v)?),
+                })
+            })
+            .collect::<TractResult<_>>()?;
+        let mut steps = Vec::with_capacity(bias.len() * (1 + post.len()));
+        for (c, &b) in bias.iter().enumerate() {
+            steps.push(Step::Add(b));
+            steps.extend(post.iter().map(|(step, v)| step(v[c])));
+        }
+        Ok(Direct {
+            weights: values(weights)?,
+            steps,
+        })
+    }
 }
 
 /// Largest depth (`C_in·k·k`) run as a direct loop over output pixels: with so few taps the
@@ -378,19 +430,19 @@ fn hardware_fma() -> bool {
 /// Pixels of one block of the direct loop (a whole number of vectors on every target).
 const DIRECT_BLOCK: usize = 64;
 
-/// One channel's outputs at pixels `p0..p0 + out.len()` (at most `N`) by the direct loop:
-/// `out[j]` = post(Σ_t planes[taps[t] + p0 + j] · w[t]), the sum one chain of fused
-/// multiply-adds from zero in tap order; `post` is `(0, v)`: + v, `(1, v)`: max(·, v),
-/// `(2, v)`: · v, in order. `N` is known at compile time so that the accumulators stay in
-/// vector registers; `planes` holds `N` values past the last tap's last pixel.
+/// One channel's outputs at pixels `p0..p0 + N` by the direct loop: `out[j]` =
+/// steps(Σ_t planes[taps[t] + p0 + j] · w[t]), the sum one chain of fused multiply-adds from
+/// zero in tap order, then the `steps` in order. `N` is known at compile time so that the
+/// accumulators stay in vector registers (a slice of them of run-time length would keep them
+/// in memory); `planes` holds `N` values past the last tap's last pixel.
 #[multiversion(targets("x86_64+avx512f+avx512bw", "x86_64+avx2+fma", "aarch64+neon"))]
 fn direct_block<const N: usize>(
     planes: &[f32],
     taps: &[usize],
     w: &[f32],
     p0: usize,
-    post: &[(u8, f32)],
-    out: &mut [f32],
+    steps: &[Step],
+    out: &mut [f32; N],
 ) {
     let mut acc = [0f32; N];
     for (&tap, &wv) in taps.iter().zip(w) {
@@ -401,15 +453,14 @@ fn direct_block<const N: usize>(
             *a = x.mul_add(wv, *a);
         }
     }
-    for &(op, v) in post {
-        match op {
-            0 => acc.iter_mut().for_each(|a| *a += v),
-            1 => acc.iter_mut().for_each(|a| *a = a.max(v)),
-            _ => acc.iter_mut().for_each(|a| *a *= v),
+    for &step in steps {
+        match step {
+            Step::Add(v) => acc.iter_mut().for_each(|a| *a += v),
+            Step::Max(v) => acc.iter_mut().for_each(|a| *a = a.max(v)),
+            Step::Mul(v) => acc.iter_mut().for_each(|a| *a *= v),
         }
     }
-    let n = out.len();
-    out.copy_from_slice(&acc[..n]);
+    *out = acc;
 }
 
 impl PartialEq for PlaneConv {
@@ -518,11 +569,7 @@ impl PlaneConv {
         let packed = b_pack.prepare_one(&w, 1, 0)?;
         let taps = Arc::new(geom.tap_offsets());
         let direct = (kernel.is_none() && depth <= DIRECT_MAX_DEPTH && hardware_fma())
-            .then(|| {
-                w.try_as_plain_ram()?
-                    .as_slice::<f32>()
-                    .map(|v| Arc::new(v.to_vec()))
-            })
+            .then(|| Direct::new(&w, bias, &post).map(Arc::new))
             .transpose()?;
         Ok(PlaneConv {
             geom,
@@ -718,11 +765,11 @@ impl PlaneConv {
         for img in 0..batch {
             g.split(&xs[img * xn..][..xn], &mut planes);
             match &self.direct {
-                Some(w) => {
+                Some(d) => {
                     let mut view = y.try_as_plain_ram_mut()?;
                     let ys = view.as_slice_mut::<f32>()?;
                     let (m, n) = (g.m(), g.c_out);
-                    self.run_direct(&planes, w, &mut ys[img * n * m..][..n * m])?;
+                    self.run_direct(&planes, d, &mut ys[img * n * m..][..n * m]);
                 }
                 None => planes = self.run_image(planes, &y, img, &mut *scratch)?,
             }
@@ -734,36 +781,29 @@ impl PlaneConv {
 }
 
 impl PlaneConv {
-    /// One image's output `y` (`[C_out, Ho·Wo]`) by the direct loop from its phase `planes`,
-    /// with the weights `w` (`[C_out, C_in·k·k]`): block by block of pixels, every channel of a
-    /// block while its taps' planes are in the first-level cache.
-    fn run_direct(&self, planes: &[f32], w: &[f32], y: &mut [f32]) -> TractResult<()> {
+    /// One image's output `y` (`[C_out, Ho·Wo]`) by the direct loop from its phase `planes`:
+    /// block by block of pixels, every channel of a block while its taps' planes are in the
+    /// first-level cache.
+    fn run_direct(&self, planes: &[f32], d: &Direct, y: &mut [f32]) {
         let (m, depth, n) = (self.geom.m(), self.geom.depth(), self.geom.c_out);
-        let value = |t: &Tensor, c: usize| -> TractResult<f32> {
-            Ok(t.try_as_plain_ram()?.as_slice::<f32>()?[c])
-        };
-        // Per channel: the bias, then the post-ops, in the matrix kernel's order.
-        let per = 1 + self.post.len();
-        let mut post = Vec::with_capacity(n * per);
-        for c in 0..n {
-            post.push((0u8, value(&self.bias, c)?));
-            for p in &self.post {
-                post.push(match p {
-                    PostOp::Relu => (1, 0.0),
-                    PostOp::Mul(v) => (2, value(v, c)?),
-                    PostOp::Add(v) => (0, value(v, c)?),
-                });
-            }
-        }
+        let per = d.steps.len() / n;
         for p0 in (0..m).step_by(DIRECT_BLOCK) {
             let len = DIRECT_BLOCK.min(m - p0);
             for c in 0..n {
-                let (wc, pc) = (&w[c * depth..][..depth], &post[c * per..][..per]);
+                let w = &d.weights[c * depth..][..depth];
+                let steps = &d.steps[c * per..][..per];
                 let out = &mut y[c * m + p0..][..len];
-                direct_block::<DIRECT_BLOCK>(planes, &self.taps, wc, p0, pc, out);
+                match <&mut [f32; DIRECT_BLOCK]>::try_from(&mut *out) {
+                    Ok(block) => direct_block(planes, &self.taps, w, p0, steps, block),
+                    // The image's last pixels: a whole block, of which the first `len` are kept.
+                    Err(_) => {
+                        let mut block = [0f32; DIRECT_BLOCK];
+                        direct_block(planes, &self.taps, w, p0, steps, &mut block);
+                        out.copy_from_slice(&block[..len]);
+                    }
+                }
             }
         }
-        Ok(())
     }
 
     /// Whether this convolution runs as the direct loop rather than on the matrix kernel.
