@@ -49,7 +49,7 @@ fn val_gives_the_same_report_under_burn_and_tract() {
     let (data, weights, onnx) = trained_and_exported(tmp.path(), "fusion");
     let side = read_json(&tmp.path().join("runs/train/t/model.json"));
     assert_eq!(side["branches"], "fusion");
-    assert_eq!(side["model_io_version"], 2);
+    assert_eq!(side["model_io_version"], 3);
     assert_eq!(side["decision_threshold"], 0.5);
     assert_eq!(side["run_id"], "t");
 

@@ -46,7 +46,7 @@ fn a_target_recall_chooses_the_threshold_that_travels_with_the_model() {
     // reproduces training's report of its val split.
     let side = json(&dir.join("runs/train/r/model.json"));
     assert_eq!(side["decision_threshold"].as_f64(), Some(t), "{side}");
-    assert_eq!(side["model_io_version"], 2);
+    assert_eq!(side["model_io_version"], 3);
     for model in ["runs/train/r/weights/best", "runs/train/r/best.onnx"] {
         let (v, _) = val_json(dir, model, &data, &[]);
         assert_eq!(v["threshold"].as_f64(), Some(t), "{model}");
@@ -240,13 +240,15 @@ fn a_ground_profile_leddar_input_travels_with_the_model() {
     let data = simulated(dir, 40, 4).display().to_string();
     let cfg = TINY.replace(
         "[model]\n",
-        "[preprocess.leddar.ground]\ndx_m = 0.25\n\n[model]\nbranches = \"leddar\"\n",
+        "[preprocess.leddar.ground]\ndx_m = 0.25\nno_echo_height_m = -0.5\n\n[model]\n\
+         branches = \"leddar\"\n",
     );
     train(dir, &cfg, &data, "g", &[]);
     // The metadata carries the input's definition, so the device computes the same inputs.
     let side = json(&dir.join("runs/train/g/model.json"));
     let ground = &side["leddar_preprocessing"]["ground"];
     assert_eq!(ground["dx_m"], 0.25, "{side}");
+    assert_eq!(ground["no_echo_height_m"], -0.5, "{side}");
     // burn and tract see the same inputs from the dataset's own mounting.
     let mut reports = Vec::new();
     for model in ["runs/train/g/weights/best", "runs/train/g/best.onnx"] {

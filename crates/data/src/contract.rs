@@ -16,12 +16,12 @@ use crate::preprocess::{ImagePreprocess, LeddarPreprocess, Preprocess};
 use crate::spec::Label;
 
 /// Version of the model I/O contract the exporter writes (version 2 added
-/// [`THRESHOLD_KEY`]). Readers also accept version 1, whose decision threshold is
-/// [`DEFAULT_THRESHOLD`].
-pub const MODEL_IO_VERSION: u32 = 2;
+/// [`THRESHOLD_KEY`], version 3 the ground profile's `no_echo_height_m`). Readers also accept
+/// versions 1 and 2; version 1's decision threshold is [`DEFAULT_THRESHOLD`].
+pub const MODEL_IO_VERSION: u32 = 3;
 
 /// Every `model_io_version` this crate reads.
-pub const READABLE_VERSIONS: [u32; 2] = [1, 2];
+pub const READABLE_VERSIONS: [u32; 3] = [1, 2, 3];
 
 /// The decision threshold on p(positive) when a model records none: positive when the positive
 /// logit is strictly the larger.

@@ -16,7 +16,10 @@
 //! `θ`): forward `x = d·cos θ`, height above the walker's pavement `z = h − d·sin θ`; the 16
 //! inputs are the heights at fixed forward distances `x0_m + k·dx_m` (k = 0..15), interpolated
 //! linearly between echoes and held beyond the first and last, clipped to ±`clip_m` and divided
-//! by `scale_m`. The inputs then mean the same whatever the mounting height and channel fan.
+//! by `scale_m`. The inputs then mean the same whatever the mounting height and channel fan. With
+//! `no_echo_height_m`, each channel without an echo whose beam would meet a level pavement beyond
+//! the farthest echo (at `h / tan θ`) adds a point of that height there: nothing came back where
+//! the pavement would have, which past a curb is the usual sign of dark or wet asphalt.
 use std::path::Path;
 
 use curb_fs::AtPath;
@@ -95,6 +98,12 @@ pub struct GroundProfile {
     pub clip_m: f32,
     /// Divisor of the clipped height, metres (> 0).
     pub scale_m: f32,
+    /// Height given to a channel without an echo whose beam would meet a level pavement beyond
+    /// the farthest echo, metres, placed at that forward distance: nothing returned the beam
+    /// where the pavement would have (dark or wet asphalt past a curb, a drop, open space).
+    /// Left out, such channels are skipped and the profile holds the farthest echo's height.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub no_echo_height_m: Option<f32>,
 }
 
 impl Default for GroundProfile {
@@ -106,6 +115,7 @@ impl Default for GroundProfile {
             dx_m: 0.2,
             clip_m: 0.5,
             scale_m: 0.1,
+            no_echo_height_m: None,
         }
     }
 }
@@ -221,6 +231,13 @@ impl LeddarPreprocess {
                     return Err(format!("leddar ground.{name} must be > 0, got {v}"));
                 }
             }
+            if let Some(z) = g.no_echo_height_m
+                && !z.is_finite()
+            {
+                return Err(format!(
+                    "leddar ground.no_echo_height_m must be finite, got {z}"
+                ));
+            }
         }
         Ok(())
     }
@@ -237,7 +254,10 @@ impl LeddarPreprocess {
                 }
             }
             Some(g) => {
-                let profile = ground_points(d, geometry);
+                let mut profile = ground_points(d, geometry);
+                if let Some(z) = g.no_echo_height_m {
+                    add_no_echo_points(&mut profile, d, geometry, f64::from(z));
+                }
                 for (k, o) in out.iter_mut().enumerate() {
                     let x = f64::from(g.x0_m) + f64::from(g.dx_m) * k as f64;
                     let z = height_at(&profile, x) as f32;
@@ -265,6 +285,32 @@ pub fn ground_points(d: &LeddarDistances, geometry: &LeddarGeometry) -> Vec<(f64
         .collect();
     pts.sort_by(|a, b| a.0.total_cmp(&b.0));
     pts
+}
+
+/// Add to a sorted ground profile one point `(x, z)` for each channel without an echo whose beam
+/// would meet a level pavement (at `x = h / tan θ`) beyond the farthest echo; channels aimed at or
+/// above the horizon add none, and neither does a lost echo between two others (the profile
+/// bridges it).
+fn add_no_echo_points(
+    pts: &mut Vec<(f64, f64)>,
+    d: &LeddarDistances,
+    geometry: &LeddarGeometry,
+    z: f64,
+) {
+    let before = pts.len();
+    let farthest = pts.last().map_or(f64::NEG_INFINITY, |p| p.0);
+    for (v, &deg) in d.iter().zip(&geometry.channel_depression_deg) {
+        if v.is_some() {
+            continue;
+        }
+        let x = geometry.mount_height_m / deg.to_radians().tan();
+        if deg > 0.0 && x.is_finite() && x > farthest {
+            pts.push((x, z));
+        }
+    }
+    if pts.len() > before {
+        pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+    }
 }
 
 /// Height of a sorted profile at forward distance `x`: linear between neighbours, held beyond
@@ -474,5 +520,60 @@ mod tests {
             ..LeddarPreprocess::default()
         };
         assert!(bad.check().is_err_and(|e| e.contains("ground.dx_m")));
+    }
+
+    #[test]
+    fn channels_without_an_echo_beyond_the_farthest_one_are_marked_where_they_would_land() {
+        let deg: Vec<f64> = (0..16).map(|i| 14.0 + 2.0 * i as f64).collect();
+        let (mut d, g) = curb_scene(0.9, &deg);
+        let hold = LeddarPreprocess {
+            ground: Some(GroundProfile::default()),
+            ..LeddarPreprocess::default()
+        };
+        let mark = LeddarPreprocess {
+            ground: Some(GroundProfile {
+                no_echo_height_m: Some(-0.5),
+                ..GroundProfile::default()
+            }),
+            ..LeddarPreprocess::default()
+        };
+        assert!(mark.check().is_ok());
+        // With every echo, marking changes nothing.
+        assert_eq!(mark.apply(&d, &g), hold.apply(&d, &g));
+        // The road beyond the curb returns nothing on the three farthest channels (14°, 16°,
+        // 18°: a level pavement would put them 3.61, 3.14 and 2.77 m ahead). The farthest echo
+        // (20°, on the road) lies 2.80 m ahead, so 14° and 16° are marked and 18° is not.
+        d[..3].fill(None);
+        let (h, m) = (hold.apply(&d, &g), mark.apply(&d, &g));
+        let at = |x: f32| ((x - 0.8) / 0.2).round() as usize;
+        assert!((h[at(3.4)] + 1.2).abs() < 1e-3, "held: {h:?}");
+        for x in [3.2, 3.4, 3.6, 3.8] {
+            assert_eq!(m[at(x)], -5.0, "x {x}: {m:?}");
+        }
+        // Between the farthest echo and the first mark the profile runs linearly.
+        let expected = (-0.12 + (-0.5 + 0.12) * (3.0 - 2.803) / (3.139 - 2.803)) / 0.1;
+        assert!(
+            (m[at(3.0)] - expected).abs() < 0.02,
+            "{} {expected}",
+            m[at(3.0)]
+        );
+        // Nearer than the farthest echo both read the same.
+        assert_eq!(m[..at(2.8)], h[..at(2.8)]);
+        // A lost echo between two others is bridged, not marked.
+        let mut inner = d;
+        inner[8] = None;
+        let (hi, mi) = (hold.apply(&inner, &g), mark.apply(&inner, &g));
+        assert_eq!(mi[..at(2.8)], hi[..at(2.8)]);
+        assert!(mi[..at(2.8)].iter().all(|&v| v > -1.3), "{mi:?}");
+        // A frame without any echo reads as nothing returned anywhere.
+        assert_eq!(mark.apply(&[None; N_CHANNELS], &g), [-5.0; N_CHANNELS]);
+        let bad = LeddarPreprocess {
+            ground: Some(GroundProfile {
+                no_echo_height_m: Some(f32::NAN),
+                ..GroundProfile::default()
+            }),
+            ..LeddarPreprocess::default()
+        };
+        assert!(bad.check().is_err_and(|e| e.contains("no_echo_height_m")));
     }
 }

@@ -46,6 +46,7 @@
 //! | `train.freeze` | [] | parts kept fixed while fine-tuning: `camera`, `leddar`, `head` | |
 //! | `preprocess.image.per_frame` | true | standardize each frame by its own mean and std; false = by `mean` and `std` (0.5, 0.5) | |
 //! | `preprocess.leddar.input` | ground | `ground`: heights above the pavement at fixed forward distances from the dataset's mounting geometry (`[preprocess.leddar.ground]`, see `curb_data::GroundProfile`); `ranges`: the 16 distances | |
+//! | `preprocess.leddar.ground.no_echo_height_m` | none | channels without an echo beyond the farthest echo get this height (e.g. −0.5 m) where their beams would meet a level pavement; none = the farthest echo's height is held | finite |
 //! | `preprocess.*` | see [`preprocess::PreprocessSection`] and `curb_data::Preprocess` | image/Leddar normalization, recorded in the model's metadata | |
 //! | `augment.*` | see `curb_data::AugmentConfig` (on: ±2° rotation, ±2 % shift, ±3 % zoom, no shear, no mirror, ±20 % brightness/contrast, gamma ±ln 1.3, blur p 0.2; no Leddar offset, noise or lost echoes) | augmentation of training batches | |
 //! | `[[curriculum]]` | none | stages: `name`, `epochs`, `include`/`exclude` tag filters | |

@@ -180,6 +180,9 @@ mod tests {
         assert_eq!(p, Preprocess::default());
         let g = parse("[leddar.ground]\ndx_m = 0.25\n").resolve();
         assert_eq!(g.leddar.ground.map(|g| g.dx_m), Some(0.25));
+        assert_eq!(g.leddar.ground.and_then(|g| g.no_echo_height_m), None);
+        let m = parse("[leddar.ground]\nno_echo_height_m = -0.5\n").resolve();
+        assert_eq!(m.leddar.ground.and_then(|g| g.no_echo_height_m), Some(-0.5));
         let both = parse("[leddar]\ninput = \"ranges\"\n[leddar.ground]\ndx_m = 0.25\n");
         let key = both.check().map(|_| String::new()).unwrap_or_else(|e| e.0);
         assert_eq!(key, "preprocess.leddar.ground");
@@ -198,9 +201,20 @@ mod tests {
             },
             ..Preprocess::default()
         };
+        let marked = Preprocess {
+            leddar: LeddarPreprocess {
+                ground: Some(GroundProfile {
+                    no_echo_height_m: Some(-0.5),
+                    ..GroundProfile::default()
+                }),
+                ..LeddarPreprocess::default()
+            },
+            ..Preprocess::default()
+        };
         for p in [
             Preprocess::default(),
             ground,
+            marked,
             PreprocessSection::default().resolve(),
         ] {
             let s = PreprocessSection::from(p);
