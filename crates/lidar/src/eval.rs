@@ -153,43 +153,83 @@ pub fn score_frame(curbs: &[CurbPoint], truth: &Truth, p: &EvalParams) -> Counts
     }
 }
 
-/// Score curb points against reference points of the same scan (indices into `points`,
-/// such as the road/sidewalk boundary points of a labelled frame): a detection is correct
-/// within `tolerance_m` (horizontal) of a reference point; the reference points of one ring
-/// form crossings (split where the azimuth jumps by more than 1°), and a crossing is found when
-/// a correct detection of that ring lies within `recall_radius_m` of one of its points. Both
-/// within `max_range_m`.
+/// Which side of a road boundary a reference point lies on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    /// The road's side (`road_side`).
+    Road,
+    /// The raised side: sidewalk, curb top (`sidewalk_side`).
+    Raised,
+}
+
+/// One reference point: an index into the scan's points, with its side when the reference says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RefPoint {
+    /// Index into the scan's points.
+    pub index: usize,
+    /// Side of the boundary, from the reference's `kind` column.
+    pub side: Option<Side>,
+}
+
+/// A reference crossing counts as a curb when its raised side's median height stands at least
+/// this above its road side's, metres (the lowest curbs of the paper's urban set; driveways and
+/// ramps stay below it).
+pub const REFERENCE_STEP_M: f64 = 0.05;
+
+/// The score of one scan against reference points.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReferenceScore {
+    /// Every ring crossing of the reference.
+    pub all: Counts,
+    /// The same detections against the crossings with a step of at least [`REFERENCE_STEP_M`]
+    /// (both sides known); `None` when the reference gives no sides.
+    pub stepped: Option<Counts>,
+}
+
+/// Score curb points against reference points of the same scan (such as the road/sidewalk
+/// boundary points of a labelled frame): a detection is correct within `tolerance_m`
+/// (horizontal) of a reference point; the reference points of one ring form crossings (split
+/// where the azimuth jumps by more than 1°), and a crossing is found when a correct detection of
+/// that ring lies within `recall_radius_m` of one of its points. Both within `max_range_m`.
+/// With sides, recall is also given over the crossings that have a curb's step.
 pub fn score_reference(
     curbs: &[CurbPoint],
     points: &[crate::cloud::Point],
-    reference: &[usize],
+    reference: &[RefPoint],
     p: &EvalParams,
-) -> Counts {
+) -> ReferenceScore {
     let in_range = |x: f32, y: f32| ((x * x + y * y) as f64).sqrt() <= p.max_range_m;
-    let refs: Vec<&crate::cloud::Point> = reference
+    let refs: Vec<(&crate::cloud::Point, Option<Side>)> = reference
         .iter()
-        .filter_map(|&i| points.get(i))
-        .filter(|q| in_range(q.x, q.y))
+        .filter_map(|r| points.get(r.index).map(|q| (q, r.side)))
+        .filter(|(q, _)| in_range(q.x, q.y))
         .collect();
-    let near = |x: f32, y: f32, tol: f64, ring: Option<u16>| {
-        refs.iter().any(|q| {
-            ring.is_none_or(|r| r == q.ring)
-                && (((q.x - x).powi(2) + (q.y - y).powi(2)) as f64).sqrt() <= tol
-        })
+    let near = |x: f32, y: f32, tol: f64| {
+        refs.iter()
+            .any(|(q, _)| (((q.x - x).powi(2) + (q.y - y).powi(2)) as f64).sqrt() <= tol)
     };
-    let mut c = Counts::default();
+    let mut all = Counts::default();
     let mut correct = Vec::new();
     for k in curbs.iter().filter(|k| in_range(k.x, k.y)) {
-        c.detections += 1;
-        if near(k.x, k.y, p.tolerance_m, None) {
-            c.correct += 1;
+        all.detections += 1;
+        if near(k.x, k.y, p.tolerance_m) {
+            all.correct += 1;
             correct.push(k);
         }
     }
-    let mut by_ring: std::collections::BTreeMap<u16, Vec<(f32, &crate::cloud::Point)>> =
-        Default::default();
-    for q in &refs {
-        by_ring.entry(q.ring).or_default().push((q.y.atan2(q.x), q));
+    let sided = refs.iter().any(|(_, s)| s.is_some());
+    let mut stepped = Counts {
+        samples: 0,
+        found: 0,
+        ..all
+    };
+    type Crossing<'a> = Vec<(f32, &'a crate::cloud::Point, Option<Side>)>;
+    let mut by_ring: std::collections::BTreeMap<u16, Crossing> = Default::default();
+    for &(q, side) in &refs {
+        by_ring
+            .entry(q.ring)
+            .or_default()
+            .push((q.y.atan2(q.x), q, side));
     }
     let gap = 1f32.to_radians();
     for (ring, mut v) in by_ring {
@@ -197,46 +237,78 @@ pub fn score_reference(
         let mut start = 0;
         for k in 1..=v.len() {
             if k == v.len() || v[k].0 - v[k - 1].0 > gap {
-                c.samples += 1;
                 let crossing = &v[start..k];
                 let hit = correct.iter().any(|d| {
                     d.ring == ring
-                        && crossing.iter().any(|(_, q)| {
+                        && crossing.iter().any(|(_, q, _)| {
                             (((q.x - d.x).powi(2) + (q.y - d.y).powi(2)) as f64).sqrt()
                                 <= p.recall_radius_m
                         })
                 });
-                if hit {
-                    c.found += 1;
+                all.samples += 1;
+                all.found += usize::from(hit);
+                if step_of(crossing).is_some_and(|h| h >= REFERENCE_STEP_M) {
+                    stepped.samples += 1;
+                    stepped.found += usize::from(hit);
                 }
                 start = k;
             }
         }
     }
-    c
+    ReferenceScore {
+        all,
+        stepped: sided.then_some(stepped),
+    }
 }
 
-/// Read reference point indices from a CSV whose header has an `index` column (other columns
-/// ignored), such as a labelled frame's curb proxy.
-pub fn read_reference(path: &std::path::Path) -> crate::Result<Vec<usize>> {
+/// Median height of a crossing's raised side above its road side, metres; `None` without both.
+fn step_of(crossing: &[(f32, &crate::cloud::Point, Option<Side>)]) -> Option<f64> {
+    let median = |side: Side| {
+        let mut z: Vec<f64> = crossing
+            .iter()
+            .filter(|c| c.2 == Some(side))
+            .map(|c| f64::from(c.1.z))
+            .collect();
+        z.sort_by(f64::total_cmp);
+        let n = z.len();
+        (n > 0).then(|| (z[(n - 1) / 2] + z[n / 2]) / 2.0)
+    };
+    Some(median(Side::Raised)? - median(Side::Road)?)
+}
+
+/// Read reference points from a CSV whose header has an `index` column (other columns ignored),
+/// such as a labelled frame's curb proxy; an optional `kind` column gives each point's side
+/// (`road_side`, `sidewalk_side`; any other value: no side).
+pub fn read_reference(path: &std::path::Path) -> crate::Result<Vec<RefPoint>> {
     let text = std::fs::read_to_string(path).at(path)?;
     let mut lines = text
         .lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty());
-    let col = lines
+    let header: Vec<&str> = lines
         .next()
-        .and_then(|(_, h)| h.split(',').position(|c| c.trim() == "index"))
+        .map(|(_, h)| h.split(',').map(str::trim).collect())
+        .unwrap_or_default();
+    let col = |name: &str| header.iter().position(|c| *c == name);
+    let index = col("index")
         .ok_or_else(|| crate::Error::format(path, 1, "no `index` column in the header"))?;
+    let kind = col("kind");
     lines
         .map(|(i, l)| {
-            let tok = l.split(',').nth(col).unwrap_or("").trim();
-            tok.parse::<usize>().map_err(|_| crate::Error::Parse {
+            let cell = |c: usize| l.split(',').nth(c).unwrap_or("").trim();
+            let tok = cell(index);
+            let index = tok.parse::<usize>().map_err(|_| crate::Error::Parse {
                 path: path.to_path_buf(),
                 line: i + 1,
                 field: "index".into(),
                 value: tok.to_string(),
-            })
+            })?;
+            let side = kind.and_then(|c| match cell(c) {
+                "road_side" => Some(Side::Road),
+                "sidewalk_side" => Some(Side::Raised),
+                _ => None,
+            });
+            Ok(RefPoint { index, side })
         })
         .collect()
 }
@@ -320,8 +392,32 @@ mod tests {
         };
         // A hit on the left crossing of ring 3, one detection off every line.
         let curbs = vec![cp(0, 10.05, 5.1, 3), cp(9, 15.0, 0.0, 3)];
-        let c = score_reference(&curbs, &points, &[0, 1, 2, 3, 4], &EvalParams::default());
+        let plain: Vec<RefPoint> = (0..5).map(|index| RefPoint { index, side: None }).collect();
+        let s = score_reference(&curbs, &points, &plain, &EvalParams::default());
         // The ring-5 point lies beyond 40 m.
+        let c = s.all;
         assert_eq!((c.detections, c.correct, c.samples, c.found), (2, 1, 3, 1));
+        assert_eq!(s.stepped, None);
+        // With sides: the found crossing of ring 3 is a driveway (both sides level), ring 4's
+        // sidewalk stands 12 cm up, and ring 3's right crossing has one side only.
+        let mut points = points;
+        points.push(pt(12.0, 5.1, 4));
+        points[5].z += 0.12;
+        points[1].z += 0.01;
+        let side = |index: usize, s: Side| RefPoint {
+            index,
+            side: Some(s),
+        };
+        let sided = [
+            side(0, Side::Road),
+            side(1, Side::Raised),
+            side(2, Side::Road),
+            side(3, Side::Road),
+            side(5, Side::Raised),
+        ];
+        let s = score_reference(&curbs, &points, &sided, &EvalParams::default());
+        assert_eq!(s.all, c);
+        let t = s.stepped.unwrap();
+        assert_eq!((t.detections, t.correct, t.samples, t.found), (2, 1, 1, 0));
     }
 }

@@ -186,3 +186,27 @@ fn kitti_spurious_returns_far_below_the_ground_are_read_and_counted() {
     let deep = c.points.iter().filter(|p| p.z < -5.0).count();
     assert!(deep > 1000, "{deep}");
 }
+
+#[test]
+fn the_semantickitti_proxy_has_both_sides_and_its_driveways_are_left_out_of_the_stepped_recall() {
+    let Some(d) = real_dir() else { return };
+    use curb_lidar::eval::{self, EvalParams, Side};
+    let refs = eval::read_reference(&d.join("semantickitti_000000_curb_proxy.csv")).unwrap();
+    assert_eq!(refs.len(), 4_865);
+    let road = refs.iter().filter(|r| r.side == Some(Side::Road)).count();
+    let raised = refs.iter().filter(|r| r.side == Some(Side::Raised)).count();
+    assert_eq!(road + raised, refs.len(), "every point has its side");
+    assert!(road > 1000 && raised > 1000, "{road} {raised}");
+    let c = cloud::read_cloud(&d.join("semantickitti_000000.bin"), &LaserTable::hdl64e()).unwrap();
+    // With no detection, the crossings are still counted: some of them are level (driveways,
+    // ramps), the rest have a curb's step.
+    let s = eval::score_reference(&[], &c.points, &refs, &EvalParams::default());
+    let t = s.stepped.unwrap();
+    assert_eq!(s.all.found + t.found, 0);
+    assert!(
+        t.samples > s.all.samples / 4 && t.samples < s.all.samples,
+        "{} of {}",
+        t.samples,
+        s.all.samples
+    );
+}

@@ -64,7 +64,9 @@ pub(super) struct DetectArgs {
     method: MethodArg,
     /// Score one scan's curb points against reference points of it: a CSV with an `index`
     /// column (such as the road/sidewalk boundary of a labelled frame); correct within 0.3 m,
-    /// recall over the reference's ring crossings, range ≤ 40 m.
+    /// recall over the reference's ring crossings, range ≤ 40 m. With a `kind` column
+    /// (`road_side`, `sidewalk_side`) recall is also given over the crossings whose sidewalk side
+    /// stands at least 5 cm above the road side (driveways and ramps left out).
     #[arg(long, value_name = "CSV")]
     reference: Option<PathBuf>,
     /// Read every scan as this format instead of by its name (`.pcd.bin` nuScenes, `.bin`
@@ -202,29 +204,41 @@ fn detect_one(
     }
     let score = match &a.reference {
         Some(r) => {
-            let idx = eval::read_reference(r).map_err(lidar_err)?;
-            if let Some(&bad) = idx.iter().find(|&&i| i >= c.points.len()) {
+            let refs = eval::read_reference(r).map_err(lidar_err)?;
+            if let Some(bad) = refs.iter().find(|q| q.index >= c.points.len()) {
                 return Err(bad_input(anyhow::anyhow!(
-                    "{}: index {bad} beyond the {} points of {}",
+                    "{}: index {} beyond the {} points of {}",
                     r.display(),
+                    bad.index,
                     c.points.len(),
                     f.display()
                 )));
             }
-            let s = eval::score_reference(&d.curbs, &c.points, &idx, &EvalParams::default());
+            let s = eval::score_reference(&d.curbs, &c.points, &refs, &EvalParams::default());
+            let a = s.all;
+            let stepped = s.stepped.map_or_else(String::new, |t| {
+                format!(
+                    "; crossings with a step of {:.0} cm or more: R {:.3} F {:.3} ({} of {} found)",
+                    eval::REFERENCE_STEP_M * 100.0,
+                    t.recall(),
+                    t.f(),
+                    t.found,
+                    t.samples
+                )
+            });
             format!(
-                "; against {}: P {:.3} R {:.3} F {:.3} ({} of {} detections within 0.3 m, {} of {} ring crossings found)",
+                "; against {}: P {:.3} R {:.3} F {:.3} ({} of {} detections within 0.3 m, {} of {} ring crossings found){stepped}",
                 r.file_name().map_or_else(
                     || r.display().to_string(),
                     |n| n.to_string_lossy().into_owned()
                 ),
-                s.precision(),
-                s.recall(),
-                s.f(),
-                s.correct,
-                s.detections,
-                s.found,
-                s.samples
+                a.precision(),
+                a.recall(),
+                a.f(),
+                a.correct,
+                a.detections,
+                a.found,
+                a.samples
             )
         }
         None => String::new(),
