@@ -152,5 +152,15 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert_eq!(e, "n.toml:5: key `profile.igpr.theta.length`: must be > 0");
+        let e = parse_params(
+            Path::new("c.toml"),
+            "[chains]
+min_rings = 3
+link_per_range_gap = -1.0
+",
+        )
+        .unwrap_err()
+        .to_string();
+        assert_eq!(e, "c.toml:3: key `chains.link_per_range_gap`: must be ≥ 0");
     }
 }

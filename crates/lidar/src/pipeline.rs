@@ -1,6 +1,7 @@
 //! The detection pipeline: partition → road model (iGPR profile or RANSAC plane) → road/obstacle
-//! labels → curb candidates.
+//! labels → curb candidates → curb chains.
 use crate::candidates::{self, CandidateParams, CurbPoint};
+use crate::chains::{self, ChainParams};
 use crate::cloud::Point;
 use crate::error::Result;
 use crate::gp::GroundFit;
@@ -39,6 +40,8 @@ pub struct DetectParams {
     pub ransac: RansacParams,
     /// Candidate selector.
     pub candidates: CandidateParams,
+    /// Curb chains across rings.
+    pub chains: ChainParams,
 }
 
 impl DetectParams {
@@ -103,6 +106,27 @@ impl DetectParams {
             if v > 10 {
                 return bad(name, "must be at most 10");
             }
+        }
+        let ch = &self.chains;
+        if !(ch.link_m > 0.0 && ch.link_m.is_finite()) {
+            return bad("chains.link_m", "must be > 0");
+        }
+        if !(ch.min_length_m >= 0.0 && ch.min_length_m.is_finite()) {
+            return bad("chains.min_length_m", "must be ≥ 0");
+        }
+        for (name, v) in [
+            ("chains.link_per_m", ch.link_per_m),
+            ("chains.link_per_range_gap", ch.link_per_range_gap),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return bad(name, "must be ≥ 0");
+            }
+        }
+        if ch.min_points == 0 {
+            return bad("chains.min_points", "must be at least 1");
+        }
+        if ch.ring_gap == 0 {
+            return bad("chains.ring_gap", "must be at least 1");
         }
         let r = &self.ransac;
         if !(r.tolerance_m > 0.0 && r.tolerance_m.is_finite()) {
@@ -332,6 +356,7 @@ pub fn detect_on_slope(
         &p.candidates,
         p.profile.mount_height_m,
     );
+    let curbs = chains::keep_chains(&curbs, &p.chains);
     Detection {
         height_above,
         obstacle,

@@ -1,0 +1,205 @@
+//! Curb chains: a curb is a line that crosses ring after ring, so candidates are linked to their
+//! neighbours on nearby rings, and the chains that cross too few rings are dropped (the foot of
+//! a bush, a kerb stone of a flower bed, a bump on the road: a few points on one or two rings).
+use crate::candidates::CurbPoint;
+
+/// Chain parameters.
+///
+/// | Name | Default | Purpose |
+/// |---|---|---|
+/// | `min_rings` | 3 | a chain must cross at least this many rings (0 = no chain test) |
+/// | `min_points` | 4 | … and hold at least this many candidates |
+/// | `min_length_m` | 5.0 | … and reach at least this far (the diagonal of its extent), metres |
+/// | `link_m` | 1.0 | two candidates link within this horizontal distance … |
+/// | `link_per_m` | 0.05 | … plus this fraction of the nearer one's range (rings part with range) … |
+/// | `link_per_range_gap` | 1.0 | … plus this times the difference of their ranges (a curb crossing the rings at a slant), or when one lies behind the other within `link_m` across the ray |
+/// | `ring_gap` | 3 | … when their rings differ by at most this |
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ChainParams {
+    /// Rings a chain must cross (0 = keep every candidate).
+    pub min_rings: usize,
+    /// Candidates a chain must hold.
+    pub min_points: usize,
+    /// Horizontal extent a chain must reach (the diagonal of its bounding box), metres.
+    pub min_length_m: f64,
+    /// Link distance, metres …
+    pub link_m: f64,
+    /// … plus this fraction of the nearer candidate's range …
+    pub link_per_m: f64,
+    /// … plus this times the difference of the two ranges.
+    pub link_per_range_gap: f64,
+    /// Largest ring difference of two linked candidates.
+    pub ring_gap: u16,
+}
+
+impl Default for ChainParams {
+    fn default() -> Self {
+        ChainParams {
+            min_rings: 3,
+            min_points: 4,
+            min_length_m: 5.0,
+            link_m: 1.0,
+            link_per_m: 0.05,
+            link_per_range_gap: 1.0,
+            ring_gap: 3,
+        }
+    }
+}
+
+/// Keep the candidates whose chain crosses at least `min_rings` rings, holds at least
+/// `min_points` of them and reaches `min_length_m`; the order of `curbs` is kept.
+pub fn keep_chains(curbs: &[CurbPoint], p: &ChainParams) -> Vec<CurbPoint> {
+    if p.min_rings == 0 || curbs.is_empty() {
+        return curbs.to_vec();
+    }
+    let n = curbs.len();
+    let mut parent: Vec<usize> = (0..n).collect();
+    fn root(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+    // Two candidates of nearby rings link when they lie within the reach of each other (which
+    // grows with their range and with the gap between their ranges: a curb that crosses the
+    // rings at a slant meets consecutive rings metres apart), or when one lies straight beyond
+    // the other as seen from the sensor (within `link_m` across the ray: at long range the
+    // rings part by metres, and a curb along the road crosses them one behind the other).
+    // Every pair is tried: a scan has a few hundred candidates.
+    let reach = |c: &CurbPoint| p.link_m + p.link_per_m * f64::from(c.range_m);
+    let azimuth: Vec<f64> = curbs
+        .iter()
+        .map(|c| f64::from(c.y).atan2(f64::from(c.x)))
+        .collect();
+    for i in 0..n {
+        let a = &curbs[i];
+        for j in i + 1..n {
+            let b = &curbs[j];
+            if a.ring.abs_diff(b.ring) > p.ring_gap {
+                continue;
+            }
+            let (dx, dy) = (f64::from(b.x - a.x), f64::from(b.y - a.y));
+            let near = if a.range_m < b.range_m { a } else { b };
+            let mut daz = (azimuth[i] - azimuth[j]).abs();
+            if daz > std::f64::consts::PI {
+                daz = 2.0 * std::f64::consts::PI - daz;
+            }
+            let across = daz * f64::from(near.range_m);
+            let reach =
+                reach(near) + p.link_per_range_gap * f64::from((a.range_m - b.range_m).abs());
+            if dx * dx + dy * dy <= reach.powi(2) || across <= p.link_m {
+                let (ri, rj) = (root(&mut parent, i), root(&mut parent, j));
+                parent[ri] = rj;
+            }
+        }
+    }
+    let roots: Vec<usize> = (0..n).map(|i| root(&mut parent, i)).collect();
+    #[derive(Default)]
+    struct Chain {
+        count: usize,
+        rings: Vec<u16>,
+        lo: [f32; 2],
+        hi: [f32; 2],
+    }
+    let mut members: std::collections::HashMap<usize, Chain> = Default::default();
+    for (i, &r) in roots.iter().enumerate() {
+        let c = &curbs[i];
+        let e = members.entry(r).or_insert_with(|| Chain {
+            lo: [c.x, c.y],
+            hi: [c.x, c.y],
+            ..Chain::default()
+        });
+        e.count += 1;
+        e.rings.push(c.ring);
+        e.lo = [e.lo[0].min(c.x), e.lo[1].min(c.y)];
+        e.hi = [e.hi[0].max(c.x), e.hi[1].max(c.y)];
+    }
+    let kept: std::collections::HashSet<usize> = members
+        .into_iter()
+        .filter_map(|(r, mut c)| {
+            c.rings.sort_unstable();
+            c.rings.dedup();
+            let length = f64::from(c.hi[0] - c.lo[0]).hypot(f64::from(c.hi[1] - c.lo[1]));
+            (c.count >= p.min_points && c.rings.len() >= p.min_rings && length >= p.min_length_m)
+                .then_some(r)
+        })
+        .collect();
+    curbs
+        .iter()
+        .zip(&roots)
+        .filter(|(_, r)| kept.contains(r))
+        .map(|(c, _)| *c)
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cp(x: f32, y: f32, ring: u16) -> CurbPoint {
+        CurbPoint {
+            index: 0,
+            x,
+            y,
+            z: -1.7,
+            ring,
+            range_m: (x * x + y * y).sqrt(),
+            height_above_road_m: 0.1,
+        }
+    }
+
+    #[test]
+    fn a_curb_across_rings_stays_and_a_lone_bump_goes() {
+        // A curb 4 m to the left, crossed by rings 10..20 every 1.2 m ahead.
+        let mut curbs: Vec<CurbPoint> = (0..10)
+            .map(|k| cp(6.0 + 1.2 * k as f32, 4.0, 10 + k as u16))
+            .collect();
+        // Two points of one ring on the road to the right, far from the curb.
+        curbs.push(cp(8.0, -3.0, 12));
+        curbs.push(cp(8.2, -3.0, 12));
+        let off = ChainParams {
+            min_rings: 0,
+            ..ChainParams::default()
+        };
+        assert_eq!(
+            keep_chains(&curbs, &off),
+            curbs,
+            "min_rings 0 keeps everything"
+        );
+        let p = ChainParams {
+            min_length_m: 0.0,
+            ..ChainParams::default()
+        };
+        let kept = keep_chains(&curbs, &p);
+        assert_eq!(kept, curbs[..10], "the curb, in its order");
+        // Rings too far apart do not link.
+        let sparse: Vec<CurbPoint> = (0..5)
+            .map(|k| cp(6.0 + 0.5 * k as f32, 4.0, 10 + 4 * k as u16))
+            .collect();
+        assert!(keep_chains(&sparse, &p).is_empty());
+        // Nor do candidates farther apart than the reach at their range: 2.1 m of arc at 10 m.
+        let arc: Vec<CurbPoint> = (0..5)
+            .map(|k| {
+                let a = (12.0 * k as f32).to_radians();
+                cp(10.0 * a.cos(), 10.0 * a.sin(), 10 + k as u16)
+            })
+            .collect();
+        assert!(keep_chains(&arc, &p).is_empty());
+        // A curb 16 m to the side meets consecutive rings 2.7 m apart: the gap between their
+        // ranges (about 1 m) widens the reach, and the chain stays.
+        let slant: Vec<CurbPoint> = (0..6)
+            .map(|k| cp(5.0 + 2.7 * k as f32, 16.0, 39 + k as u16))
+            .collect();
+        assert_eq!(keep_chains(&slant, &p), slant);
+        // A chain shorter than `min_length_m` goes: the first curb reaches 10.8 m, this one 13.5.
+        let long = ChainParams {
+            min_length_m: 12.0,
+            ..p
+        };
+        assert_eq!(keep_chains(&slant, &long), slant);
+        assert!(keep_chains(&curbs, &long).is_empty());
+        assert!(keep_chains(&[], &p).is_empty());
+    }
+}
