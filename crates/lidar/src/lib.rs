@@ -5,8 +5,9 @@
 //! [`sensor`] knows the laser tables and estimates the mounting, [`polar`] partitions it
 //! into sectors, [`profile`] fits a road profile per azimuth segment (iGPR, or the
 //! [`ransac`] single-plane baseline) and labels each point road or obstacle, [`candidates`]
-//! picks curb points per ring, [`chains`] keeps those that line up across rings, [`sim`] ray-casts synthetic HDL-64E-like scans with ground
-//! truth and [`eval`] scores detections against it. [`pipeline`] chains the stages.
+//! picks curb points per ring, [`chains`] keeps those that line up across rings, [`sim`]
+//! ray-casts synthetic HDL-64E-like scans with ground truth and [`eval`] scores detections
+//! against it. [`pipeline`] chains the stages.
 pub mod candidates;
 pub mod chains;
 pub mod cloud;

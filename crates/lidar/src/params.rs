@@ -154,10 +154,7 @@ mod tests {
         assert_eq!(e, "n.toml:5: key `profile.igpr.theta.length`: must be > 0");
         let e = parse_params(
             Path::new("c.toml"),
-            "[chains]
-min_rings = 3
-link_per_range_gap = -1.0
-",
+            "[chains]\nmin_rings = 3\nlink_per_range_gap = -1.0\n",
         )
         .unwrap_err()
         .to_string();
