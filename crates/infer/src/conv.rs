@@ -778,9 +778,7 @@ impl PlaneConv {
         buf.scratch = Some(scratch);
         Ok(tvec!(y.into_tvalue()))
     }
-}
 
-impl PlaneConv {
     /// One image's output `y` (`[C_out, Ho·Wo]`) by the direct loop from its phase `planes`:
     /// block by block of pixels, every channel of a block while its taps' planes are in the
     /// first-level cache.

@@ -87,9 +87,9 @@ pub fn keep_chains(curbs: &[CurbPoint], p: &ChainParams) -> Vec<CurbPoint> {
                 daz = 2.0 * std::f64::consts::PI - daz;
             }
             let across = daz * f64::from(near.range_m);
-            let reach =
+            let limit =
                 reach(near) + p.link_per_range_gap * f64::from((a.range_m - b.range_m).abs());
-            if dx * dx + dy * dy <= reach.powi(2) || across <= p.link_m {
+            if dx * dx + dy * dy <= limit.powi(2) || across <= p.link_m {
                 let (ri, rj) = (root(&mut parent, i), root(&mut parent, j));
                 parent[ri] = rj;
             }

@@ -113,51 +113,38 @@ mod tests {
 
     #[test]
     fn unknown_keys_bad_types_and_ranges_name_the_file() {
-        let e = parse_params(Path::new("u.toml"), "[profile.igpr.theta]\nlenght = 8.0\n")
-            .unwrap_err()
-            .to_string();
+        let err =
+            |name: &str, text: &str| parse_params(Path::new(name), text).unwrap_err().to_string();
+        let e = err("u.toml", "[profile.igpr.theta]\nlenght = 8.0\n");
         assert!(
             e.starts_with("u.toml:2: key `profile.igpr.theta.lenght`: unknown parameter"),
             "{e}"
         );
-        let e = parse_params(
-            Path::new("t.toml"),
-            "[candidates]\n\nmax_height_m = \"high\"\n",
-        )
-        .unwrap_err()
-        .to_string();
+        let e = err("t.toml", "[candidates]\n\nmax_height_m = \"high\"\n");
         assert!(
             e.starts_with("t.toml:3: key `candidates.max_height_m`"),
             "{e}"
         );
-        let e = parse_params(Path::new("r.toml"), "[candidates]\nmax_height_m = -1.0\n")
-            .unwrap_err()
-            .to_string();
+        let e = err("r.toml", "[candidates]\nmax_height_m = -1.0\n");
         assert_eq!(e, "r.toml:2: key `candidates.max_height_m`: must be > 0");
-        let e = parse_params(
-            Path::new("s.toml"),
+        let e = err(
+            "s.toml",
             "[candidates]\nring_step_m = 0.04\nring_step_face_points = 11\n",
-        )
-        .unwrap_err()
-        .to_string();
+        );
         assert_eq!(
             e,
             "s.toml:3: key `candidates.ring_step_face_points`: must be at most 10"
         );
         // A nested table's own check reports the key under its parent, on its line.
-        let e = parse_params(
-            Path::new("n.toml"),
+        let e = err(
+            "n.toml",
             "[profile]\nl_g_m = 2.0\n\n[profile.igpr.theta]\nlength = -3.0\n",
-        )
-        .unwrap_err()
-        .to_string();
+        );
         assert_eq!(e, "n.toml:5: key `profile.igpr.theta.length`: must be > 0");
-        let e = parse_params(
-            Path::new("c.toml"),
+        let e = err(
+            "c.toml",
             "[chains]\nmin_rings = 3\nlink_per_range_gap = -1.0\n",
-        )
-        .unwrap_err()
-        .to_string();
+        );
         assert_eq!(e, "c.toml:3: key `chains.link_per_range_gap`: must be ≥ 0");
     }
 }

@@ -215,7 +215,7 @@ fn detect_one(
                 )));
             }
             let s = eval::score_reference(&d.curbs, &c.points, &refs, &EvalParams::default());
-            let a = s.all;
+            let all = s.all;
             let stepped = s.stepped.map_or_else(String::new, |t| {
                 format!(
                     "; crossings with a step of {:.0} cm or more: R {:.3} F {:.3} ({} of {} found)",
@@ -232,13 +232,13 @@ fn detect_one(
                     || r.display().to_string(),
                     |n| n.to_string_lossy().into_owned()
                 ),
-                a.precision(),
-                a.recall(),
-                a.f(),
-                a.correct,
-                a.detections,
-                a.found,
-                a.samples
+                all.precision(),
+                all.recall(),
+                all.f(),
+                all.correct,
+                all.detections,
+                all.found,
+                all.samples
             )
         }
         None => String::new(),
