@@ -1,53 +1,40 @@
-//! Convolutions on tract's own matrix kernel with the image as the packed operand, gathered
-//! from phase planes: the camera branch's stride-2 3×3 convolutions (with their ReLU and
-//! per-channel scale and shift) in one tract op each.
+//! The camera branch's convolutions (with their ReLU and per-channel scale and shift) as one
+//! tract op each, [`PlaneConv`], on the broadcast tiles of [`crate::broadcast`].
 //!
-//! tract plans a convolution at batch 1 as Pad + lazy im2col + its matrix kernel with the
-//! weights as the kernel's A operand and the pixels as B: every B panel is gathered one scalar
-//! at a time, and each result tile is stored with a stride of one image plane between
-//! neighbouring pixels. [`PlaneConv`] swaps the operands. Output pixels are the kernel's rows
-//! (its `mr`: 48 or 64 on the AVX-512 kernels chosen here) and output channels its columns, so a result tile is stored as
-//! `nr` contiguous runs of pixels of one channel each, straight into the NCHW output.
+//! tract plans a convolution at batch 1 as Pad + lazy im2col + its matrix kernel: every panel
+//! of the image operand is gathered one scalar at a time, and each result tile is stored with a
+//! stride of one image plane between neighbouring pixels. A [`PlaneConv`] gathers nothing: it
+//! reads its input channel-last with the zero padding in place, broadcasts each tap's input
+//! value to a tile of output-channel vectors, and applies the bias, ReLU, scale and shift
+//! while the tile is in registers.
 //!
-//! The A panels come from phase planes of the input: for stride `s` and kernel side `k`,
-//! plane `(c, qy, kx)` holds `x[c, s·yy + qy − pad, s·ox + kx − pad]` (zero outside the image)
-//! at `(yy, ox)`, `Ho + (k − 1) / s` rows of `Wo` columns. Kernel tap `(c, ky, kx)` at output
-//! pixel `p = oy·Wo + ox` is then element `p + (ky / s)·Wo` of plane `(c, ky mod s, kx)`, so
-//! the `mr` pixels of any panel are one contiguous copy per tap (one or a few vectors), and
-//! the store writes the NCHW output directly. Building the planes moves about `1.5×` the input
-//! for FusionNet's 3×3 stride-2 convolutions; the gathers are built for AVX-512, AVX2 and NEON
-//! and chosen at run time.
+//! Between two `PlaneConv`s the activation stays channel-last: the first one writes its output
+//! straight into the layout the second one reads ([`Layout::Padded`], zero border included), so
+//! only the first convolution of a chain reorders its NCHW input (for FusionNet's gray image,
+//! one channel, a padded copy) and only the last one writes NCHW for the rest of the graph.
 //!
 //! Every output is one chain of fused multiply-adds in tap order, as in tract's own plan, so
-//! the values agree with tract's convolution (bit for bit on this machine's kernels; the
-//! tests allow 1e-5).
-//!
-//! A convolution of at most [`DIRECT_MAX_DEPTH`] taps per output runs as a direct loop over
-//! blocks of pixels from the same planes instead, with the same chain of fused multiply-adds:
-//! with so few taps the matrix kernel's tiles are mostly overhead.
+//! the values agree with tract's convolution (bit for bit on this machine's kernels; the tests
+//! allow 1e-5).
 //!
 //! [`fuse_convs`] rewrites a decluttered model: every 2-D `Conv` it can serve (float, NCHW, one
 //! group, square kernel, one stride, no dilation, constant weights and bias), with the
 //! element-wise chain that follows it (`max(·, 0)`, a per-channel or scalar `mul` and `add`, as
-//! exported ReLU and BatchNorm become), turns into one [`PlaneConv`]. Anything else stays
-//! tract's.
-use std::alloc::Layout;
+//! exported ReLU and BatchNorm become), turns into one [`PlaneConv`]; then every `PlaneConv`
+//! whose output feeds one other `PlaneConv` alone hands it over channel-last. Anything else
+//! stays tract's, and so does every convolution on a machine without vector fused
+//! multiply-adds.
 use std::fmt;
 use std::sync::Arc;
 
-use multiversion::multiversion;
-use tract_linalg::BinOp;
-use tract_linalg::mmm::{
-    AsInputValue, FusedSpec, MMMInputFormat, MMMInputValue, MatMatMul, PackedExoticFact, Query,
-    ScratchSpace, retain_best,
-};
-use tract_linalg::pack::PackedFormat;
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::internal::*;
 use tract_onnx::tract_core::ops::binary::TypedBinOp;
 use tract_onnx::tract_core::ops::cnn::{Conv, KernelFormat};
 use tract_onnx::tract_core::ops::math::{Add, Max, Mul};
 use tract_onnx::tract_core::ops::nn::DataFormat;
+
+use crate::broadcast::{Kernel, LANES, MAX_TILE, StepKind, Store};
 
 /// Geometry of one convolution: square kernel, one stride, input and output sides in pixels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -73,242 +60,73 @@ pub struct PlaneGeom {
 }
 
 impl PlaneGeom {
-    /// Rows of a phase plane, `Ho + (k − 1) / s`.
-    fn hq(&self) -> usize {
-        self.ho + (self.k - 1) / self.stride
-    }
-
-    /// Elements of one image's phase planes: `C·s·k` planes of `Hq × Wo`.
-    fn planes_len(&self) -> usize {
-        self.c_in * self.stride * self.k * self.hq() * self.wo
-    }
-
-    /// Output pixels of one image (the matrix product's rows).
+    /// Output pixels of one image.
     fn m(&self) -> usize {
         self.ho * self.wo
     }
 
-    /// Taps per output value, `C·k·k` (the matrix product's depth).
+    /// Taps per output value, `C·k·k`.
     fn depth(&self) -> usize {
         self.c_in * self.k * self.k
     }
 
-    /// Fill `planes` (at least [`Self::planes_len`] long) from one image `x` (`[C, H, W]`,
-    /// row-major): plane `(c, qy, kx)` holds `x[c, s·yy + qy − pad, s·ox + kx − pad]` at
-    /// `(yy, ox)`, zero outside the image.
-    fn split(&self, x: &[f32], planes: &mut [f32]) {
-        split_planes(self, x, planes);
-    }
-
-    /// Plane offset of each tap `(c, ky, kx)` in the weights' order (`OIHW` flattened): tap
-    /// `(c, ky, kx)` at output pixel `p = oy·Wo + ox` is `planes[offset + p]`.
-    fn tap_offsets(&self) -> Vec<usize> {
-        let (s, hq, wo) = (self.stride, self.hq(), self.wo);
-        let mut out = Vec::with_capacity(self.depth());
-        for c in 0..self.c_in {
-            for ky in 0..self.k {
-                for kx in 0..self.k {
-                    let plane = (c * s + ky % s) * self.k + kx;
-                    out.push(plane * hq * wo + (ky / s) * wo);
-                }
-            }
-        }
-        out
-    }
-}
-
-/// [`PlaneGeom::split`], built for this machine's vector units (chosen at run time).
-#[multiversion(targets("x86_64+avx512f+avx512bw", "x86_64+avx2+fma", "aarch64+neon"))]
-fn split_planes(g: &PlaneGeom, x: &[f32], planes: &mut [f32]) {
-    let (s, hq, wo, p) = (g.stride, g.hq(), g.wo, g.pad);
-    // Output columns whose input column s·ox + kx − pad lies in the image, per kx.
-    let bounds: Vec<(usize, usize)> = (0..g.k)
-        .map(|kx| {
-            let lo = p.saturating_sub(kx).div_ceil(s).min(wo);
-            let hi = if g.w + p > kx {
-                ((g.w - 1 + p - kx) / s + 1).clamp(lo, wo)
-            } else {
-                lo
-            };
-            (lo, hi)
-        })
-        .collect();
-    for c in 0..g.c_in {
-        let xc = &x[c * g.h * g.w..][..g.h * g.w];
-        // Row by row of every phase plane, all kx at once: the input row is read from memory
-        // once and gathered k times from L1.
-        for yy in 0..hq {
-            for qy in 0..s {
-                let iy = s * yy + qy;
-                let src = (iy >= p && iy - p < g.h).then(|| &xc[(iy - p) * g.w..][..g.w]);
-                for (kx, &(lo, hi)) in bounds.iter().enumerate() {
-                    let plane = ((c * s + qy) * g.k + kx) * hq * wo;
-                    let row = &mut planes[plane + yy * wo..][..wo];
-                    let Some(src) = src else {
-                        row.fill(0.0);
-                        continue;
-                    };
-                    row[..lo].fill(0.0);
-                    row[hi..].fill(0.0);
-                    if hi > lo {
-                        let (dst, src) = (&mut row[lo..hi], &src[s * lo + kx - p..]);
-                        match s {
-                            1 => gather::<1>(dst, src),
-                            2 => gather::<2>(dst, src),
-                            _ => gather_any(s, dst, src),
-                        }
-                    }
-                }
-            }
+    /// The channel-last layout this convolution reads with channel stride `cs`: its zero
+    /// padding before, and enough rows and columns after for its last output's taps.
+    fn padded_input(&self, cs: usize) -> Padded {
+        let (s, k, p) = (self.stride, self.k, self.pad);
+        Padded {
+            pad: p,
+            hp: (p + self.h).max((self.ho - 1) * s + k),
+            wp: (p + self.w).max((self.wo - 1) * s + k),
+            cs,
         }
     }
 }
 
-/// `dst[j] = src[S·j]`, with the stride known at compile time so that the loop over whole
-/// groups of `S` vectorizes.
-#[inline(always)]
-fn gather<const S: usize>(dst: &mut [f32], src: &[f32]) {
-    let Some((last, body)) = dst.split_last_mut() else {
-        return;
-    };
-    let n = body.len();
-    for (v, group) in body.iter_mut().zip(src[..S * n].chunks_exact(S)) {
-        *v = group[0];
-    }
-    *last = src[S * n];
+/// A channel-last image with a zero border: pixel `(y, x)`'s channel `c` at
+/// `((y + pad)·wp + x + pad)·cs + c`; every other element is zero.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Padded {
+    /// Rows and columns of zeros before the image, pixels.
+    pub pad: usize,
+    /// Rows, padding included.
+    pub hp: usize,
+    /// Columns, padding included.
+    pub wp: usize,
+    /// Channel stride (at least the channel count).
+    pub cs: usize,
 }
 
-/// `dst[j] = src[s·j]`.
-#[inline(always)]
-fn gather_any(s: usize, dst: &mut [f32], src: &[f32]) {
-    for (v, x) in dst.iter_mut().zip(src.iter().step_by(s)) {
-        *v = *x;
-    }
-}
-
-/// The image side of one matrix product: one image's phase planes, read panel by panel.
-#[derive(Clone)]
-struct PlanesInput {
-    /// Phase planes of one image, padded so that a whole panel past the last row stays inside.
-    planes: Vec<f32>,
-    /// Plane offset of every tap, in the weights' order.
-    taps: Arc<Vec<usize>>,
-    fact: PackedExoticFact,
-    format: PackedFormat,
-    /// Rows of the product, `Ho·Wo`.
-    m: usize,
-}
-
-impl PartialEq for PlanesInput {
-    fn eq(&self, other: &Self) -> bool {
-        self.m == other.m && self.taps == other.taps && self.planes == other.planes
-    }
-}
-
-impl Eq for PlanesInput {}
-
-impl std::hash::Hash for PlanesInput {
-    fn hash<H: std::hash::Hasher>(&self, state: &mut H) {
-        self.taps.hash(state);
-        self.m.hash(state);
-    }
-}
-
-impl fmt::Debug for PlanesInput {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "PlanesInput(m={}, k={})", self.m, self.taps.len())
-    }
-}
-
-impl fmt::Display for PlanesInput {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        fmt::Debug::fmt(self, f)
-    }
-}
-
-/// Panel at product row `p0`: for every tap, the `R` values from `planes[tap + p0..]` (`R` =
-/// the kernel's `mr`, known at compile time, so that each tap is one vector copy).
-#[multiversion(targets("x86_64+avx512f+avx512bw", "x86_64+avx2+fma", "aarch64+neon"))]
-fn fill_panel<const R: usize>(planes: &[f32], taps: &[usize], p0: usize, out: &mut [f32]) {
-    for (dst, &tap) in out.chunks_exact_mut(R).zip(taps) {
-        let dst: &mut [f32; R] = dst.try_into().unwrap_or_else(|_| unreachable!());
-        let src: &[f32; R] = planes[tap + p0..][..R]
-            .try_into()
-            .unwrap_or_else(|_| unreachable!());
-        *dst = *src;
-    }
-}
-
-/// [`fill_panel`] for any lane count.
-fn fill_panel_any(r: usize, planes: &[f32], taps: &[usize], p0: usize, out: &mut [f32]) {
-    for (dst, &tap) in out.chunks_exact_mut(r).zip(taps) {
-        dst.copy_from_slice(&planes[tap + p0..][..r]);
-    }
-}
-
-impl MMMInputValue for PlanesInput {
-    fn format(&self) -> &dyn MMMInputFormat {
-        &self.format
+impl Padded {
+    /// Elements of one image.
+    fn len(&self) -> usize {
+        self.hp * self.wp * self.cs
     }
 
-    fn scratch_panel_buffer_layout(&self) -> Option<Layout> {
-        let bytes = self.format.single_panel_len(self.k()) * std::mem::size_of::<f32>();
-        Layout::from_size_align(bytes, self.format.alignment()).ok()
-    }
-
-    fn panel_bytes(&self, i: usize, buffer: Option<*mut u8>) -> TractResult<*const u8> {
-        let buffer = buffer.context("PlaneConv needs a panel buffer")?;
-        let r = self.format.r;
-        let len = self.format.single_panel_len(self.k());
-        // SAFETY: the matrix kernel hands us the scratch buffer laid out by
-        // `scratch_panel_buffer_layout`: `len` f32 values, aligned for them.
-        #[allow(unsafe_code)]
-        let out = unsafe { std::slice::from_raw_parts_mut(buffer as *mut f32, len) };
-        let (taps, p0) = (&self.taps[..], i * r);
-        let body = &mut out[..r * taps.len()];
-        match r {
-            4 => fill_panel::<4>(&self.planes, taps, p0, body),
-            8 => fill_panel::<8>(&self.planes, taps, p0, body),
-            12 => fill_panel::<12>(&self.planes, taps, p0, body),
-            16 => fill_panel::<16>(&self.planes, taps, p0, body),
-            24 => fill_panel::<24>(&self.planes, taps, p0, body),
-            32 => fill_panel::<32>(&self.planes, taps, p0, body),
-            40 => fill_panel::<40>(&self.planes, taps, p0, body),
-            48 => fill_panel::<48>(&self.planes, taps, p0, body),
-            64 => fill_panel::<64>(&self.planes, taps, p0, body),
-            _ => fill_panel_any(r, &self.planes, taps, p0, body),
+    /// Zero everything of `y` (one image) outside its `h × w` pixels.
+    fn zero_border(&self, h: usize, w: usize, y: &mut [f32]) {
+        let row = self.wp * self.cs;
+        let (top, bottom) = (self.pad, self.pad + h);
+        y[..top * row].fill(0.0);
+        y[bottom * row..].fill(0.0);
+        for r in top..bottom {
+            let line = &mut y[r * row..][..row];
+            line[..self.pad * self.cs].fill(0.0);
+            line[(self.pad + w) * self.cs..].fill(0.0);
         }
-        // The end-padding records the kernel may read ahead.
-        out[r * taps.len()..].fill(0.0);
-        Ok(buffer as *const u8)
-    }
-
-    fn mn(&self) -> usize {
-        self.m
-    }
-
-    fn k(&self) -> usize {
-        self.taps.len()
-    }
-
-    fn exotic_fact(&self) -> &dyn ExoticFact {
-        &self.fact
-    }
-
-    fn extract_at_mn_f16(&self, _mn: usize, _slice: &mut [f16]) -> TractResult<()> {
-        bail!("PlaneConv's image operand is f32")
-    }
-
-    fn extract_at_mn_f32(&self, mn: usize, slice: &mut [f32]) -> TractResult<()> {
-        ensure!(mn < self.m && slice.len() == self.k());
-        for (v, &tap) in slice.iter_mut().zip(self.taps.iter()) {
-            *v = self.planes[tap + mn];
-        }
-        Ok(())
     }
 }
 
-/// What follows the matrix product, per output channel or for all of them, in order.
+/// How the input or the output of a [`PlaneConv`] lies in memory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Layout {
+    /// `[N, C, H, W]`, as the rest of the graph has it.
+    Nchw,
+    /// `[N, hp, wp, cs]`: channel-last with the reading convolution's zero padding in place.
+    Padded(Padded),
+}
+
+/// What follows the convolution's sum, per output channel or for all of them, in order.
 #[derive(Debug, Clone, PartialEq)]
 pub enum PostOp {
     /// `max(y, 0)`.
@@ -330,145 +148,39 @@ impl PostOp {
     }
 }
 
-/// One convolution (+ bias + [`PostOp`]s) on tract's matrix kernel, gathered from phase
-/// planes. Input `[N, C_in, H, W]` f32, output `[N, C_out, Ho, Wo]` f32.
+/// The f32 values of `t`.
+fn values(t: &Tensor) -> TractResult<Vec<f32>> {
+    Ok(t.try_as_plain_ram()?.as_slice::<f32>()?.to_vec())
+}
+
+/// One convolution (+ bias + [`PostOp`]s) on broadcast tiles. Input and output f32, each as
+/// its [`Layout`] says (both NCHW unless [`fuse_convs`] linked it to a neighbour).
 #[derive(Clone)]
 pub struct PlaneConv {
     geom: PlaneGeom,
-    mmm: Box<dyn MatMatMul>,
-    packing: usize,
-    a_format: PackedFormat,
-    /// The weights `[C_out, C_in·k·k]`, packed once as the kernel's B operand.
-    weights: Arc<Box<dyn MMMInputValue>>,
+    input: Layout,
+    output: Layout,
+    /// `[C_out, C_in, k, k]` (OIHW).
+    weights: Arc<Tensor>,
     /// `[C_out]`.
     bias: Arc<Tensor>,
     post: Vec<PostOp>,
-    /// Plane offset of every tap.
-    taps: Arc<Vec<usize>>,
-    zero: Arc<Tensor>,
-    /// What the direct loop needs, when the convolution runs as one (see
-    /// [`DIRECT_MAX_DEPTH`]) instead of on the matrix kernel.
-    direct: Option<Arc<Direct>>,
-}
-
-/// One element-wise step after the direct loop's sum, with its channel's value.
-#[derive(Debug, Clone, Copy)]
-enum Step {
-    /// `y + v`.
-    Add(f32),
-    /// `max(y, v)`.
-    Max(f32),
-    /// `y · v`.
-    Mul(f32),
-}
-
-/// The direct loop's operands, laid out once when the op is made.
-#[derive(Debug)]
-struct Direct {
-    /// The weights `[C_out, C_in·k·k]`, row-major.
-    weights: Vec<f32>,
-    /// `[C_out, 1 + post-ops]`: each channel's bias, then its post-ops, in the matrix kernel's
-    /// order.
-    steps: Vec<Step>,
-}
-
-impl Direct {
-    /// The operands for `weights` (`[C_out, C_in·k·k]`), `bias` (`[C_out]`) and `post`.
-    fn new(weights: &Tensor, bias: &Tensor, post: &[PostOp]) -> TractResult<Self> {
-        let values = |t: &Tensor| -> TractResult<Vec<f32>> {
-            Ok(t.try_as_plain_ram()?.as_slice::<f32>()?.to_vec())
-        };
-        let bias = values(bias)?;
-        // Each post-op as its step and the value of every channel.
-        type MakeStep = fn(f32) -> Step;
-        let post: Vec<(MakeStep, Vec<f32>)> = post
-            .iter()
-            .map(|p| {
-                Ok(match p {
-                    PostOp::Relu => (Step::Max as MakeStep, vec![0.0; bias.len()]),
-                    PostOp::Mul(v) => (Step::Mul as MakeStep, values(v)?),
-                    PostOp::Add(v) => (Step::Add as MakeStep, values(v)?),
-                })
-            })
-            .collect::<TractResult<_>>()?;
-        let mut steps = Vec::with_capacity(bias.len() * (1 + post.len()));
-        for (c, &b) in bias.iter().enumerate() {
-            steps.push(Step::Add(b));
-            steps.extend(post.iter().map(|(step, v)| step(v[c])));
-        }
-        Ok(Direct {
-            weights: values(weights)?,
-            steps,
-        })
-    }
-}
-
-/// Largest depth (`C_in·k·k`) run as a direct loop over output pixels: with so few taps the
-/// matrix kernel's tiles are mostly overhead (FusionNet's first convolution, depth 9, ran at
-/// about a quarter of the second's rate there). Each output is still one chain of fused
-/// multiply-adds from zero in tap order, then the bias and the post-ops in order, as the
-/// matrix kernel computes it.
-pub const DIRECT_MAX_DEPTH: usize = 27;
-
-/// Whether this machine fuses multiply-adds in vector hardware that the direct loop is built
-/// for (AVX2 with FMA, or NEON): it needs them to give the matrix kernel's values at its speed.
-fn hardware_fma() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-    }
-    #[cfg(target_arch = "aarch64")]
-    {
-        true
-    }
-    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
-    {
-        false
-    }
-}
-
-/// Pixels of one block of the direct loop (a whole number of vectors on every target).
-const DIRECT_BLOCK: usize = 64;
-
-/// One channel's outputs at pixels `p0..p0 + N` by the direct loop: `out[j]` =
-/// steps(Σ_t planes[taps[t] + p0 + j] · w[t]), the sum one chain of fused multiply-adds from
-/// zero in tap order, then the `steps` in order. `N` is known at compile time so that the
-/// accumulators stay in vector registers (a slice of them of run-time length would keep them
-/// in memory); `planes` holds `N` values past the last tap's last pixel.
-#[multiversion(targets("x86_64+avx512f+avx512bw", "x86_64+avx2+fma", "aarch64+neon"))]
-fn direct_block<const N: usize>(
-    planes: &[f32],
-    taps: &[usize],
-    w: &[f32],
-    p0: usize,
-    steps: &[Step],
-    out: &mut [f32; N],
-) {
-    let mut acc = [0f32; N];
-    for (&tap, &wv) in taps.iter().zip(w) {
-        let src: &[f32; N] = planes[tap + p0..][..N]
-            .try_into()
-            .unwrap_or_else(|_| unreachable!());
-        for (a, &x) in acc.iter_mut().zip(src) {
-            *a = x.mul_add(wv, *a);
-        }
-    }
-    for &step in steps {
-        match step {
-            Step::Add(v) => acc.iter_mut().for_each(|a| *a += v),
-            Step::Max(v) => acc.iter_mut().for_each(|a| *a = a.max(v)),
-            Step::Mul(v) => acc.iter_mut().for_each(|a| *a *= v),
-        }
-    }
-    *out = acc;
+    kernel: Arc<Kernel>,
+    /// The channel-last layout the kernel reads (the input's, or the copy an NCHW input is
+    /// reordered into).
+    read: Padded,
+    /// Offset of every output pixel's first tap in `read`, padded to whole tiles.
+    bases: Arc<Vec<usize>>,
+    /// Offset of every output pixel in a channel-last output.
+    out_pos: Arc<Vec<usize>>,
 }
 
 impl PartialEq for PlaneConv {
     fn eq(&self, other: &Self) -> bool {
         self.geom == other.geom
-            && self.mmm.name() == other.mmm.name()
-            && self.packing == other.packing
-            && *self.weights == *other.weights
+            && self.input == other.input
+            && self.output == other.output
+            && self.weights == other.weights
             && self.bias == other.bias
             && self.post == other.post
     }
@@ -480,37 +192,25 @@ impl fmt::Debug for PlaneConv {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
-            "PlaneConv({:?}, {}, post {:?})",
-            self.geom,
-            self.mmm.name(),
-            self.post
+            "PlaneConv({:?}, {:?} → {:?}, post {:?})",
+            self.geom, self.input, self.output, self.post
         )
     }
 }
 
 impl PlaneConv {
     /// A convolution of geometry `geom` with weights `[C_out, C_in, k, k]` (OIHW), bias
-    /// `[C_out]` and `post` after it, on the best f32 kernel of this machine.
+    /// `[C_out]` and `post` after it, NCHW in and out.
     pub fn new(
         geom: PlaneGeom,
         weights: &Tensor,
         bias: &Tensor,
         post: Vec<PostOp>,
     ) -> TractResult<Self> {
-        Self::with_kernel(geom, weights, bias, post, None)
-    }
-
-    /// [`Self::new`] on the matrix kernel named `kernel` (one of this machine's f32 kernels),
-    /// or on the default choice when `None`.
-    pub fn with_kernel(
-        geom: PlaneGeom,
-        weights: &Tensor,
-        bias: &Tensor,
-        post: Vec<PostOp>,
-        kernel: Option<&str>,
-    ) -> TractResult<Self> {
-        ensure!(geom.k >= 1 && geom.stride >= 1, "empty kernel or stride");
-        let depth = geom.depth();
+        ensure!(
+            geom.k >= 1 && geom.stride >= 1 && geom.ho >= 1 && geom.wo >= 1,
+            "empty kernel, stride or output: {geom:?}"
+        );
         ensure!(
             weights.shape() == [geom.c_out, geom.c_in, geom.k, geom.k],
             "weights {:?} do not fit {geom:?}",
@@ -522,72 +222,97 @@ impl PlaneConv {
             bias.shape(),
             geom.c_out
         );
-        let query = Query {
-            weight: DatumType::F32.into(),
-            activation: DatumType::F32,
-            accumulators: tvec!(DatumType::F32),
-            store: None,
-            allow_extractor: false,
-            m: Some(geom.m()),
-            k: Some(depth),
-            n: Some(geom.c_out),
-        };
-        // Among the best kernels of this machine with the widest tile (the image operand is
-        // gathered once per row panel; the wider a tile, the fewer loads per multiply), the one
-        // with the most rows (pixels) per tile whose work, padded to whole panels, is within
-        // 5 % of the least: tall tiles load A once per `mr / lanes` multiplies of a B value,
-        // and measured here they run 10-15 % faster than square ones.
-        let mut suitable = tract_linalg::MmmDispatch::native().suitable(&query);
-        if kernel.is_none() {
-            retain_best(&mut suitable);
-        }
-        suitable.retain(|(mmm, _, extractor)| {
-            extractor.is_none() && kernel.is_none_or(|k| mmm.name() == k)
-        });
-        let (m, n) = (geom.m(), geom.c_out);
-        let padded =
-            |mmm: &dyn MatMatMul| m.div_ceil(mmm.mr()) * mmm.mr() * n.div_ceil(mmm.nr()) * mmm.nr();
-        let widest = suitable.iter().map(|(k, _, _)| k.mr() * k.nr()).max();
-        suitable.retain(|(k, _, _)| Some(k.mr() * k.nr()) == widest);
-        let least = suitable.iter().map(|(k, _, _)| padded(&**k)).min();
-        let (mmm, packing, _) = suitable
-            .into_iter()
-            .filter(|(k, _, _)| least.is_some_and(|l| padded(&**k) * 100 <= l * 105))
-            .max_by_key(|(k, _, _)| k.mr())
-            .context("no f32 matrix kernel")?;
-        let (a_pack, b_pack) = &mmm.packings()[packing];
-        let a_format = a_pack
-            .downcast_ref::<PackedFormat>()
-            .context("the kernel's A operand is not a plain packed format")?
-            .clone();
-        ensure!(
-            a_format.dt == DatumType::F32,
-            "the kernel packs A as {:?}",
-            a_format.dt
-        );
-        let w = weights.clone().into_shape(&[geom.c_out, depth])?;
-        let packed = b_pack.prepare_one(&w, 1, 0)?;
-        let taps = Arc::new(geom.tap_offsets());
-        let direct = (kernel.is_none() && depth <= DIRECT_MAX_DEPTH && hardware_fma())
-            .then(|| Direct::new(&w, bias, &post).map(Arc::new))
-            .transpose()?;
-        Ok(PlaneConv {
+        Self::build(
             geom,
-            mmm,
-            packing,
-            a_format,
-            weights: Arc::new(packed),
-            bias: Arc::new(bias.clone()),
+            Layout::Nchw,
+            Layout::Nchw,
+            Arc::new(weights.clone()),
+            Arc::new(bias.clone()),
             post,
-            taps,
-            zero: Arc::new(tensor0(0f32)),
-            direct,
-        })
+        )
     }
 
-    /// Name of the matrix kernel this convolution runs on (when it is not the direct loop).
-    pub fn kernel_name(&self) -> &str {
-        self.mmm.name()
+    /// This convolution reading `input` and writing `output`.
+    pub fn with_layouts(&self, input: Layout, output: Layout) -> TractResult<Self> {
+        Self::build(
+            self.geom,
+            input,
+            output,
+            self.weights.clone(),
+            self.bias.clone(),
+            self.post.clone(),
+        )
+    }
+
+    fn build(
+        geom: PlaneGeom,
+        input: Layout,
+        output: Layout,
+        weights: Arc<Tensor>,
+        bias: Arc<Tensor>,
+        post: Vec<PostOp>,
+    ) -> TractResult<Self> {
+        let g = &geom;
+        let read = match input {
+            Layout::Nchw => g.padded_input(g.c_in),
+            Layout::Padded(p) => {
+                ensure!(
+                    p.cs >= g.c_in && p.pad == g.pad && p == g.padded_input(p.cs),
+                    "{p:?} is not the layout {g:?} reads"
+                );
+                p
+            }
+        };
+        let (s, wp, cs) = (g.stride, read.wp, read.cs);
+        let mut taps = Vec::with_capacity(g.depth());
+        for c in 0..g.c_in {
+            for ky in 0..g.k {
+                for kx in 0..g.k {
+                    taps.push((ky * wp + kx) * cs + c);
+                }
+            }
+        }
+        let mut bases: Vec<usize> = (0..g.m())
+            .map(|p| ((p / g.wo * s) * wp + p % g.wo * s) * cs)
+            .collect();
+        let last = bases.last().copied().unwrap_or(0);
+        bases.resize(g.m().div_ceil(MAX_TILE) * MAX_TILE, last);
+        let steps = post
+            .iter()
+            .map(|p| {
+                Ok(match p {
+                    PostOp::Relu => (StepKind::Max, vec![0.0; g.c_out]),
+                    PostOp::Mul(v) => (StepKind::Mul, values(v)?),
+                    PostOp::Add(v) => (StepKind::Add, values(v)?),
+                })
+            })
+            .collect::<TractResult<Vec<_>>>()?;
+        let kernel = Kernel::new(g.c_out, &values(&weights)?, taps, &values(&bias)?, &steps);
+        ensure!(last + kernel.reach() < read.len(), "taps outside {read:?}");
+        let out_pos = match output {
+            Layout::Nchw => Vec::new(),
+            Layout::Padded(o) => {
+                ensure!(
+                    o.cs == kernel.stride() && o.pad + g.ho <= o.hp && o.pad + g.wo <= o.wp,
+                    "{o:?} cannot hold {g:?}'s output"
+                );
+                (0..g.m())
+                    .map(|p| ((p / g.wo + o.pad) * o.wp + p % g.wo + o.pad) * o.cs)
+                    .collect()
+            }
+        };
+        Ok(PlaneConv {
+            geom,
+            input,
+            output,
+            weights,
+            bias,
+            post,
+            kernel: Arc::new(kernel),
+            read,
+            bases: Arc::new(bases),
+            out_pos: Arc::new(out_pos),
+        })
     }
 
     /// The convolution's geometry.
@@ -595,66 +320,98 @@ impl PlaneConv {
         &self.geom
     }
 
-    /// Length of the phase-plane buffer: the planes and one panel (or one block of the direct
-    /// loop) past them.
-    fn planes_buffer_len(&self) -> usize {
-        self.geom.planes_len() + self.a_format.r.max(DIRECT_BLOCK)
+    /// How its input lies in memory.
+    pub fn input_layout(&self) -> Layout {
+        self.input
     }
 
-    /// Multiply one image's phase `planes` into image `img` of `y` (`[N, C_out, Ho, Wo]`);
-    /// hands the planes back for the next image.
-    fn run_image(
-        &self,
-        planes: Vec<f32>,
-        y: &Tensor,
-        img: usize,
-        scratch: &mut dyn ScratchSpace,
-    ) -> TractResult<Vec<f32>> {
+    /// How its output lies in memory.
+    pub fn output_layout(&self) -> Layout {
+        self.output
+    }
+
+    /// The shape of `batch` images of `channels` × `h` × `w` laid out as `layout`.
+    fn shape(layout: Layout, batch: TDim, channels: usize, h: usize, w: usize) -> TVec<TDim> {
+        match layout {
+            Layout::Nchw => tvec!(batch, channels.to_dim(), h.to_dim(), w.to_dim()),
+            Layout::Padded(p) => tvec!(batch, p.hp.to_dim(), p.wp.to_dim(), p.cs.to_dim()),
+        }
+    }
+
+    /// Run a batch with `buf`'s buffers (sized here on first use).
+    fn eval_with(&self, buf: &mut Buffers, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
+        let x = args_1!(inputs);
         let g = &self.geom;
-        let (m, n) = (g.m(), g.c_out);
-        ensure!(y.rank() == 4 && y.shape()[1..] == [n, g.ho, g.wo] && img < y.shape()[0]);
-        ensure!(planes.len() >= self.planes_buffer_len());
-        let out = TensorView::at_prefix(y, &[img])?;
-        let a = PlanesInput {
-            planes,
-            taps: self.taps.clone(),
-            fact: PackedExoticFact {
-                format: Box::new(self.a_format.clone()),
-                mn: m.to_dim(),
-                k: g.depth(),
-            },
-            format: self.a_format.clone(),
-            m,
-        };
-        let mut specs: Vec<FusedSpec> = Vec::with_capacity(4 + self.post.len());
-        specs.push(FusedSpec::AddMatMul {
-            a: AsInputValue::Borrowed(&a),
-            b: AsInputValue::Borrowed(&**self.weights),
-            packing: self.packing,
-        });
-        specs.push(FusedSpec::BinPerCol(self.bias.view(), BinOp::Add));
-        for p in &self.post {
-            specs.push(match p {
-                PostOp::Relu => FusedSpec::BinScalar(&self.zero, BinOp::Max),
-                PostOp::Mul(v) => FusedSpec::BinPerCol(v.view(), BinOp::Mul),
-                PostOp::Add(v) => FusedSpec::BinPerCol(v.view(), BinOp::Add),
-            });
-        }
-        // SAFETY (tract's matrix kernel API is unsafe): `out` is image `img` of `y`, `[n, m]`
-        // f32: pixel `p` of channel `c` at `c·m + p` (row stride 1, column stride m), which is
-        // every value the `m × n` store writes, and `y` outlives the run. B is packed by the kernel's
-        // own format for `packing`; A's panels are `panel_bytes`, in the format of `packing`.
+        let shape = x.shape();
+        ensure!(shape.len() == 4, "PlaneConv input {shape:?} for {g:?}");
+        let batch = shape[0];
+        let want = Self::shape(self.input, batch.to_dim(), g.c_in, g.h, g.w);
+        ensure!(
+            want.iter()
+                .zip(shape)
+                .all(|(d, &n)| d.to_usize().ok() == Some(n)),
+            "PlaneConv input {shape:?} for {g:?} as {:?}",
+            self.input
+        );
+        let xs = x.try_as_plain_ram()?;
+        let xs = xs.as_slice::<f32>()?;
+        let out_shape: Vec<usize> = Self::shape(self.output, batch.to_dim(), g.c_out, g.ho, g.wo)
+            .iter()
+            .map(|d| d.to_usize().map_err(|e| format_err!("{e:?}")))
+            .collect::<TractResult<_>>()?;
+        // SAFETY: every value of `y` is written below, image by image: by the kernel's stores
+        // (every pixel, every channel of the layout's stride) and the zero border.
         #[allow(unsafe_code)]
-        unsafe {
-            let store = self
-                .mmm
-                .c_from_data_and_strides(4, 1, m as isize)
-                .wrap(&out);
-            specs.push(FusedSpec::Store(store));
-            self.mmm.run_with_scratch_space(m, n, scratch, &specs)?;
+        let mut y = unsafe { Tensor::uninitialized::<f32>(&out_shape)? };
+        let y_len = out_shape[1..].iter().product::<usize>();
+        let x_len = xs.len() / batch.max(1);
+        let mut view = y.try_as_plain_ram_mut()?;
+        let ys = view.as_slice_mut::<f32>()?;
+        for img in 0..batch {
+            let xi = &xs[img * x_len..][..x_len];
+            let read: &[f32] = match self.input {
+                Layout::Padded(_) => xi,
+                Layout::Nchw => {
+                    if buf.padded.len() != self.read.len() {
+                        // Zeroed once: each image rewrites the same pixels, the border stays.
+                        buf.padded = vec![0f32; self.read.len()];
+                    }
+                    reorder(g, &self.read, xi, &mut buf.padded);
+                    &buf.padded
+                }
+            };
+            let yi = &mut ys[img * y_len..][..y_len];
+            let store = match self.output {
+                Layout::Nchw => Store::ChannelFirst { y: yi },
+                Layout::Padded(o) => {
+                    o.zero_border(g.ho, g.wo, yi);
+                    Store::ChannelLast {
+                        y: yi,
+                        pos: &self.out_pos,
+                    }
+                }
+            };
+            self.kernel.run(read, &self.bases, g.m(), store);
         }
-        drop(specs);
-        Ok(a.planes)
+        Ok(tvec!(y.into_tvalue()))
+    }
+}
+
+/// Copy one NCHW image `x` (`[C, H, W]`) into `dst`, laid out as `p` (its border untouched).
+fn reorder(g: &PlaneGeom, p: &Padded, x: &[f32], dst: &mut [f32]) {
+    let plane = g.h * g.w;
+    for iy in 0..g.h {
+        let row = &mut dst[((iy + p.pad) * p.wp + p.pad) * p.cs..][..g.w * p.cs];
+        if p.cs == 1 {
+            row.copy_from_slice(&x[iy * g.w..][..g.w]);
+            continue;
+        }
+        for c in 0..g.c_in {
+            let src = &x[c * plane + iy * g.w..][..g.w];
+            for (d, &v) in row[c..].iter_mut().step_by(p.cs).zip(src) {
+                *d = v;
+            }
+        }
     }
 }
 
@@ -665,8 +422,12 @@ impl Op for PlaneConv {
 
     fn info(&self) -> TractResult<Vec<String>> {
         let g = &self.geom;
+        let layout = |l: Layout| match l {
+            Layout::Nchw => "NCHW",
+            Layout::Padded(_) => "channel-last",
+        };
         Ok(vec![format!(
-            "{}→{} {}×{} stride {} pad {}, {}×{} → {}×{}, {}, bias {}",
+            "{}→{} {}×{} stride {} pad {}, {}×{} → {}×{}, {} → {}, bias {}",
             g.c_in,
             g.c_out,
             g.k,
@@ -677,11 +438,8 @@ impl Op for PlaneConv {
             g.w,
             g.ho,
             g.wo,
-            if self.direct.is_some() {
-                "direct loop"
-            } else {
-                self.mmm.name()
-            },
+            layout(self.input),
+            layout(self.output),
             self.post
                 .iter()
                 .map(PostOp::name)
@@ -693,12 +451,11 @@ impl Op for PlaneConv {
     op_as_typed_op!();
 }
 
-/// What a [`PlaneConv`] keeps from one run to the next in a plan's state: its buffers (the
-/// results never depend on them).
+/// What a [`PlaneConv`] keeps from one run to the next in a plan's state: the channel-last copy
+/// of an NCHW input (the results never depend on it).
 #[derive(Default)]
 struct Buffers {
-    planes: Vec<f32>,
-    scratch: Option<Box<dyn ScratchSpace>>,
+    padded: Vec<f32>,
 }
 
 impl Clone for Buffers {
@@ -710,7 +467,7 @@ impl Clone for Buffers {
 
 impl fmt::Debug for Buffers {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "PlaneConv buffers ({} plane values)", self.planes.len())
+        write!(f, "PlaneConv buffers ({} values)", self.padded.len())
     }
 }
 
@@ -732,84 +489,6 @@ impl OpState for Buffers {
     }
 }
 
-impl PlaneConv {
-    /// Run a batch `[N, C_in, H, W]` with `buf`'s buffers (sized here on first use).
-    fn eval_with(&self, buf: &mut Buffers, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
-        let x = args_1!(inputs);
-        let g = &self.geom;
-        let shape = x.shape();
-        ensure!(
-            shape.len() == 4 && shape[1..] == [g.c_in, g.h, g.w],
-            "PlaneConv input {shape:?} for {g:?}"
-        );
-        let batch = shape[0];
-        let xs = x.try_as_plain_ram()?;
-        let xs = xs.as_slice::<f32>()?;
-        if buf.planes.len() != self.planes_buffer_len() {
-            buf.planes = vec![0f32; self.planes_buffer_len()];
-        }
-        let mut scratch = match buf.scratch.take() {
-            // SAFETY: only asks whether the space was made by this kernel type.
-            #[allow(unsafe_code)]
-            Some(s) if unsafe { self.mmm.can_use_scratch_space(&*s) } => s,
-            // SAFETY: a fresh space for this kernel.
-            #[allow(unsafe_code)]
-            _ => unsafe { self.mmm.allocate_scratch_space() },
-        };
-        // SAFETY: every value of `y` is written, image by image, by the matrix kernel's store
-        // or by the direct loop.
-        #[allow(unsafe_code)]
-        let mut y = unsafe { Tensor::uninitialized::<f32>(&[batch, g.c_out, g.ho, g.wo])? };
-        let xn = g.c_in * g.h * g.w;
-        let mut planes = std::mem::take(&mut buf.planes);
-        for img in 0..batch {
-            g.split(&xs[img * xn..][..xn], &mut planes);
-            match &self.direct {
-                Some(d) => {
-                    let mut view = y.try_as_plain_ram_mut()?;
-                    let ys = view.as_slice_mut::<f32>()?;
-                    let (m, n) = (g.m(), g.c_out);
-                    self.run_direct(&planes, d, &mut ys[img * n * m..][..n * m]);
-                }
-                None => planes = self.run_image(planes, &y, img, &mut *scratch)?,
-            }
-        }
-        buf.planes = planes;
-        buf.scratch = Some(scratch);
-        Ok(tvec!(y.into_tvalue()))
-    }
-
-    /// One image's output `y` (`[C_out, Ho·Wo]`) by the direct loop from its phase `planes`:
-    /// block by block of pixels, every channel of a block while its taps' planes are in the
-    /// first-level cache.
-    fn run_direct(&self, planes: &[f32], d: &Direct, y: &mut [f32]) {
-        let (m, depth, n) = (self.geom.m(), self.geom.depth(), self.geom.c_out);
-        let per = d.steps.len() / n;
-        for p0 in (0..m).step_by(DIRECT_BLOCK) {
-            let len = DIRECT_BLOCK.min(m - p0);
-            for c in 0..n {
-                let w = &d.weights[c * depth..][..depth];
-                let steps = &d.steps[c * per..][..per];
-                let out = &mut y[c * m + p0..][..len];
-                match <&mut [f32; DIRECT_BLOCK]>::try_from(&mut *out) {
-                    Ok(block) => direct_block(planes, &self.taps, w, p0, steps, block),
-                    // The image's last pixels: a whole block, of which the first `len` are kept.
-                    Err(_) => {
-                        let mut block = [0f32; DIRECT_BLOCK];
-                        direct_block(planes, &self.taps, w, p0, steps, &mut block);
-                        out.copy_from_slice(&block[..len]);
-                    }
-                }
-            }
-        }
-    }
-
-    /// Whether this convolution runs as the direct loop rather than on the matrix kernel.
-    pub fn is_direct(&self) -> bool {
-        self.direct.is_some()
-    }
-}
-
 impl EvalOp for PlaneConv {
     op_out_of_plan!();
 
@@ -826,15 +505,33 @@ impl TypedOp for PlaneConv {
     fn output_facts(&self, inputs: &[&TypedFact]) -> TractResult<TVec<TypedFact>> {
         let g = &self.geom;
         let batch = inputs[0].shape[0].clone();
-        Ok(tvec!(f32::fact([
+        Ok(tvec!(f32::fact(Self::shape(
+            self.output,
             batch,
-            g.c_out.to_dim(),
-            g.ho.to_dim(),
-            g.wo.to_dim()
-        ])))
+            g.c_out,
+            g.ho,
+            g.wo
+        ))))
     }
 
     as_op!();
+}
+
+/// Whether this machine fuses multiply-adds in vector hardware that the tiles are built for
+/// (AVX2 with FMA, or NEON): without it every multiply-add would be a library call.
+fn hardware_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(target_arch = "aarch64")]
+    {
+        true
+    }
+    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
+    {
+        false
+    }
 }
 
 /// `v` as one value per output channel (`[C_out]`), when it broadcasts over an NCHW output as
@@ -973,8 +670,13 @@ fn absorbable(
 }
 
 /// Replace every convolution of a typed `model` that [`PlaneConv`] can serve, with the ReLU,
-/// scale and shift that follow it, by one [`PlaneConv`]; returns how many were replaced.
+/// scale and shift that follow it, by one [`PlaneConv`], and hand every activation from one
+/// `PlaneConv` to the next channel-last; returns how many convolutions were replaced (none on
+/// a machine without vector fused multiply-adds).
 pub fn fuse_convs(model: &mut TypedModel) -> TractResult<usize> {
+    if !hardware_fma() {
+        return Ok(0);
+    }
     let mut count = 0;
     for id in model.eval_order()? {
         let Some((geom, weights, bias)) = servable(model, &model.nodes[id])? else {
@@ -986,7 +688,6 @@ pub fn fuse_convs(model: &mut TypedModel) -> TractResult<usize> {
             post.push(op);
             last = OutletId::new(next, 0);
         }
-        // No kernel for it on this machine: the convolution stays tract's.
         let Ok(op) = PlaneConv::new(geom, &weights, &bias, post) else {
             continue;
         };
@@ -998,7 +699,43 @@ pub fn fuse_convs(model: &mut TypedModel) -> TractResult<usize> {
         patch.apply(model)?;
         count += 1;
     }
+    link(model)?;
     Ok(count)
+}
+
+/// Make every [`PlaneConv`] whose output is read by one other `PlaneConv` alone (and is no
+/// model output) write it in the channel-last layout that one reads; returns the links made.
+fn link(model: &mut TypedModel) -> TractResult<usize> {
+    let mut links = 0;
+    for id in model.eval_order()? {
+        let Some(reader) = model.nodes[id].op_as::<PlaneConv>() else {
+            continue;
+        };
+        let src = model.nodes[id].inputs[0];
+        let Some(writer) = model.nodes[src.node].op_as::<PlaneConv>() else {
+            continue;
+        };
+        if reader.input != Layout::Nchw
+            || writer.output != Layout::Nchw
+            || model.outlet_successors(src).len() != 1
+            || model.outputs.contains(&src)
+            || writer.geom.c_out != reader.geom.c_in
+        {
+            continue;
+        }
+        let g = &reader.geom;
+        let layout = Layout::Padded(g.padded_input(g.c_in.div_ceil(LANES) * LANES));
+        let reader = reader.with_layouts(layout, reader.output)?;
+        let writer = writer.with_layouts(writer.input, layout)?;
+        let writer_in = model.outlet_fact(model.nodes[src.node].inputs[0])?.clone();
+        let fact = writer.output_facts(&[&writer_in])?.remove(0);
+        let node = &mut model.nodes[src.node];
+        node.op = Box::new(writer);
+        node.outputs[0].fact = fact;
+        model.nodes[id].op = Box::new(reader);
+        links += 1;
+    }
+    Ok(links)
 }
 
 #[cfg(test)]
@@ -1074,6 +811,12 @@ mod tests {
         Ok(m)
     }
 
+    /// Convolutions a machine replaces per servable one: none without vector fused
+    /// multiply-adds.
+    fn served() -> usize {
+        usize::from(hardware_fma())
+    }
+
     fn run(m: TypedModel, x: &Tensor) -> TractResult<Vec<f32>> {
         let plan = m.into_optimized()?.into_runnable()?;
         let y = plan.run(tvec!(x.clone().into_tvalue()))?;
@@ -1131,9 +874,11 @@ mod tests {
                     bn,
                 };
                 let (d, n, nodes) = compare(c, i as u64)?;
-                assert_eq!(n, 1, "{c:?} not replaced");
-                // Source and the PlaneConv alone: ReLU, scale and shift were taken over.
-                assert_eq!(nodes, 2, "{c:?}: {nodes} nodes left");
+                assert_eq!(n, served(), "{c:?} not replaced");
+                if n == 1 {
+                    // Source and the PlaneConv alone: ReLU, scale and shift were taken over.
+                    assert_eq!(nodes, 2, "{c:?}: {nodes} nodes left");
+                }
                 assert!(d <= 1e-5, "{c:?}: max diff {d:e}");
             }
         }
@@ -1218,140 +963,190 @@ mod tests {
         ];
         for (i, c) in cases.into_iter().enumerate() {
             let (d, n, _) = compare(c, 100 + i as u64)?;
-            assert_eq!(n, 1, "{c:?} not replaced");
+            assert_eq!(n, served(), "{c:?} not replaced");
             assert!(d <= 1e-5, "{c:?}: max diff {d:e}");
         }
         Ok(())
     }
 
-    #[test]
-    fn every_kernel_of_this_machine_gives_the_same_values() -> TractResult<()> {
-        // Each output of a tile kernel of one family is one chain of fused multiply-adds in tap
-        // order whatever the tile shape, so the choice among them never changes a logit.
-        // (Matrix-vector kernels, one column wide, may split the chain; PlaneConv never picks
-        // them for more than one output channel.)
-        let g = PlaneGeom {
-            c_in: 6,
-            c_out: 10,
-            k: 3,
-            stride: 2,
-            pad: 1,
-            h: 23,
-            w: 23,
-            ho: 12,
-            wo: 12,
+    /// FusionNet's camera branch on a `side × side` image: 3×3 stride-2 convolutions to each of
+    /// `channels`, each with ReLU, a per-channel scale and a shift; the output of convolution
+    /// `shared` (when given) is a model output too.
+    fn chain(
+        batch: usize,
+        side: usize,
+        channels: &[usize],
+        shared: Option<usize>,
+    ) -> TractResult<TypedModel> {
+        let mut m = TypedModel::default();
+        let mut y = m.add_source("x", f32::fact([batch, 1, side, side]))?;
+        let mut outputs = Vec::new();
+        let mut c_in = 1;
+        for (i, &c_out) in channels.iter().enumerate() {
+            let seed = 20 + 4 * i as u64;
+            let n = c_out * c_in * 9;
+            // Weights of about 1/√fan-in, so that the values keep their size down the chain.
+            let wv: Vec<f32> = noise(n, seed)
+                .iter()
+                .map(|v| v * 3.0 / (c_in as f32 * 9.0).sqrt())
+                .collect();
+            let w = m.add_const(
+                format!("w{i}"),
+                Tensor::from_shape(&[c_out, c_in, 3, 3], &wv)?,
+            )?;
+            let b = m.add_const(format!("b{i}"), tensor1(&noise(c_out, seed + 1)))?;
+            let conv = Conv {
+                pool_spec: PoolSpec {
+                    data_format: DataFormat::NCHW,
+                    kernel_shape: tvec!(3, 3),
+                    padding: PaddingSpec::Explicit(tvec!(1, 1), tvec!(1, 1)),
+                    dilations: None,
+                    strides: Some(tvec!(2, 2)),
+                    input_channels: c_in,
+                    output_channels: c_out,
+                },
+                kernel_fmt: KernelFormat::OIHW,
+                group: 1,
+                q_params: None,
+            };
+            y = m.wire_node(format!("conv{i}"), conv, &[y, w, b])?[0];
+            let zero = m.add_const(format!("zero{i}"), Tensor::zero::<f32>(&[1, 1, 1, 1])?)?;
+            y = m.wire_node(format!("relu{i}"), math::max(), &[y, zero])?[0];
+            let scale: Vec<f32> = noise(c_out, seed + 2).iter().map(|v| 1.5 + v).collect();
+            let scale = m.add_const(
+                format!("scale{i}"),
+                Tensor::from_shape(&[1, c_out, 1, 1], &scale)?,
+            )?;
+            y = m.wire_node(format!("mul{i}"), math::mul(), &[y, scale])?[0];
+            let shift = Tensor::from_shape(&[1, c_out, 1, 1], &noise(c_out, seed + 3))?;
+            let shift = m.add_const(format!("shift{i}"), shift)?;
+            y = m.wire_node(format!("add{i}"), math::add(), &[y, shift])?[0];
+            if shared == Some(i) {
+                outputs.push(y);
+            }
+            c_in = c_out;
+        }
+        outputs.push(y);
+        m.select_output_outlets(&outputs)?;
+        Ok(m)
+    }
+
+    /// Every output by tract's own plan, every output after [`fuse_convs`], and the fused
+    /// model's PlaneConvs in order.
+    type BothWays = (Vec<Vec<f32>>, Vec<Vec<f32>>, Vec<PlaneConv>);
+
+    /// Every output of `m` by tract's own plan and after [`fuse_convs`], the fused model's
+    /// PlaneConvs in order.
+    fn both_ways(m: TypedModel, x: &Tensor) -> TractResult<BothWays> {
+        let outputs = |m: TypedModel| -> TractResult<Vec<Vec<f32>>> {
+            let plan = m.into_optimized()?.into_runnable()?;
+            plan.run(tvec!(x.clone().into_tvalue()))?
+                .iter()
+                .map(|t| Ok(t.try_as_plain_ram()?.as_slice::<f32>()?.to_vec()))
+                .collect()
         };
-        let w = Tensor::from_shape(&[10, 6, 3, 3], &noise(540, 1))?;
-        let b = tensor1(&noise(10, 2));
-        let x = Tensor::from_shape(&[1, 6, 23, 23], &noise(6 * 23 * 23, 3))?.into_tvalue();
-        let query = Query {
-            weight: DatumType::F32.into(),
-            activation: DatumType::F32,
-            accumulators: tvec!(DatumType::F32),
-            store: None,
-            allow_extractor: false,
-            m: Some(g.m()),
-            k: Some(g.depth()),
-            n: Some(g.c_out),
-        };
-        // The kernels PlaneConv chooses from (the best family of this machine).
-        let mut suitable = tract_linalg::MmmDispatch::native().suitable(&query);
-        retain_best(&mut suitable);
-        let names: Vec<String> = suitable
+        let want = outputs(m.clone())?;
+        let mut fused = m.into_decluttered()?;
+        fuse_convs(&mut fused)?;
+        let ops = fused
+            .eval_order()?
             .into_iter()
-            .filter(|(k, _, e)| e.is_none() && k.nr() > 1)
-            .map(|(k, _, _)| k.name().to_string())
+            .filter_map(|id| fused.nodes[id].op_as::<PlaneConv>().cloned())
             .collect();
-        assert!(!names.is_empty());
-        eprintln!("kernels compared: {names:?}");
-        let mut first: Option<Vec<f32>> = None;
-        for name in &names {
-            let op = PlaneConv::with_kernel(g, &w, &b, vec![PostOp::Relu], Some(name))?;
-            let y = op.eval(&EvalContext::out_of_plan(), tvec!(x.clone()))?;
-            let y = y[0].try_as_plain_ram()?.as_slice::<f32>()?.to_vec();
-            match &first {
-                None => first = Some(y),
-                Some(f) => {
-                    let same = f
-                        .iter()
-                        .zip(&y)
-                        .filter(|(a, b)| a.to_bits() == b.to_bits())
-                        .count();
-                    assert_eq!(same, f.len(), "kernel {name} differs from {}", names[0]);
-                }
+        Ok((want, outputs(fused)?, ops))
+    }
+
+    /// Largest |a − b| over `a`'s largest |value|, and how many values have the same bits.
+    fn relative(a: &[f32], b: &[f32]) -> (f32, usize) {
+        assert_eq!(a.len(), b.len());
+        let top = a
+            .iter()
+            .fold(0f32, |m, v| m.max(v.abs()))
+            .max(f32::MIN_POSITIVE);
+        let d = a
+            .iter()
+            .zip(b)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0f32, f32::max);
+        let same = a
+            .iter()
+            .zip(b)
+            .filter(|(p, q)| p.to_bits() == q.to_bits())
+            .count();
+        (d / top, same)
+    }
+
+    #[test]
+    fn a_chain_of_convolutions_hands_its_activations_over_channel_last() -> TractResult<()> {
+        let channels = [24, 36, 48, 64, 64];
+        for (batch, side) in [(1, 225), (2, 61)] {
+            let x = Tensor::from_shape(&[batch, 1, side, side], &noise(batch * side * side, 30))?;
+            let (want, got, ops) = both_ways(chain(batch, side, &channels, None)?, &x)?;
+            let (d, same) = relative(&want[0], &got[0]);
+            eprintln!(
+                "batch {batch}, {side}×{side}: {same} of {} outputs the same bits, max diff {d:e} of the largest",
+                got[0].len()
+            );
+            assert!(d <= 1e-5, "batch {batch}: max diff {d:e}");
+            assert_eq!(ops.len(), channels.len() * served());
+            if ops.is_empty() {
+                continue;
+            }
+            // NCHW into the first and out of the last; channel-last, padded for the reader,
+            // between them.
+            assert_eq!(ops[0].input_layout(), Layout::Nchw);
+            assert_eq!(ops[4].output_layout(), Layout::Nchw);
+            for pair in ops.windows(2) {
+                let Layout::Padded(p) = pair[0].output_layout() else {
+                    panic!("{:?} hands NCHW to {:?}", pair[0], pair[1]);
+                };
+                assert_eq!(pair[1].input_layout(), Layout::Padded(p));
+                let g = pair[1].geom();
+                assert_eq!((p.pad, p.cs % LANES), (1, 0), "{p:?}");
+                assert!(
+                    p.cs >= g.c_in && p.hp > g.h && p.wp > g.w,
+                    "{p:?} for {g:?}"
+                );
             }
         }
         Ok(())
     }
 
     #[test]
-    fn the_direct_loop_gives_the_matrix_kernels_values() -> TractResult<()> {
-        // FusionNet's first convolution (depth 9) and a depth-27 one with all post-ops, on the
-        // direct loop and on the matrix kernel PlaneConv would otherwise choose.
-        for (c_in, side, c_out) in [(1, 225, 24), (3, 31, 10)] {
-            let ho = (side + 2 - 3) / 2 + 1;
-            let g = PlaneGeom {
-                c_in,
-                c_out,
-                k: 3,
-                stride: 2,
-                pad: 1,
-                h: side,
-                w: side,
-                ho,
-                wo: ho,
-            };
-            let w = Tensor::from_shape(&[c_out, c_in, 3, 3], &noise(c_out * c_in * 9, 4))?;
-            let b = tensor1(&noise(c_out, 5));
-            let post = vec![
-                PostOp::Relu,
-                PostOp::Mul(Arc::new(tensor1(&noise(c_out, 6)))),
-                PostOp::Add(Arc::new(tensor1(&noise(c_out, 7)))),
-            ];
-            let n = c_in * side * side;
-            let x = Tensor::from_shape(&[2, c_in, side, side], &noise(2 * n, 8))?.into_tvalue();
-            let direct = PlaneConv::new(g, &w, &b, post.clone())?;
-            assert_eq!(direct.is_direct(), hardware_fma(), "{g:?}");
-            let name = direct.kernel_name().to_string();
-            let tiles = PlaneConv::with_kernel(g, &w, &b, post, Some(&name))?;
-            assert!(!tiles.is_direct());
-            let run = |op: &PlaneConv| -> TractResult<Vec<f32>> {
-                let y = op.eval(&EvalContext::out_of_plan(), tvec!(x.clone()))?;
-                Ok(y[0].try_as_plain_ram()?.as_slice::<f32>()?.to_vec())
-            };
-            let (a, t) = (run(&direct)?, run(&tiles)?);
-            assert_eq!(a.len(), 2 * c_out * ho * ho);
-            let worst = a
-                .iter()
-                .zip(&t)
-                .map(|(p, q)| (p - q).abs())
-                .fold(0f32, f32::max);
-            let same = a
-                .iter()
-                .zip(&t)
-                .filter(|(p, q)| p.to_bits() == q.to_bits())
-                .count();
-            eprintln!(
-                "{g:?} on {name}: {same} of {} values the same bits, max diff {worst:e}",
-                a.len()
-            );
-            assert!(worst <= 1e-5, "{g:?}: max diff {worst:e}");
+    fn an_activation_read_elsewhere_too_stays_nchw() -> TractResult<()> {
+        // The second convolution's output is a model output as well as the third's input.
+        let x = Tensor::from_shape(&[1, 1, 33, 33], &noise(33 * 33, 31))?;
+        let (want, got, ops) = both_ways(chain(1, 33, &[8, 12, 16], Some(1))?, &x)?;
+        assert_eq!(got.len(), 2);
+        for (w, g) in want.iter().zip(&got) {
+            let (d, _) = relative(w, g);
+            assert!(d <= 1e-5, "max diff {d:e}");
         }
-        // One tap more than the direct loop takes: the matrix kernel.
-        let g = PlaneGeom {
-            c_in: 4,
-            c_out: 8,
-            k: 3,
-            stride: 2,
-            pad: 1,
-            h: 9,
-            w: 9,
-            ho: 5,
-            wo: 5,
+        if served() == 0 {
+            return Ok(());
+        }
+        let layouts: Vec<(Layout, Layout)> = ops
+            .iter()
+            .map(|o| (o.input_layout(), o.output_layout()))
+            .collect();
+        assert!(
+            matches!(layouts[0], (Layout::Nchw, Layout::Padded(_))),
+            "{layouts:?}"
+        );
+        assert_eq!(layouts[1], (layouts[0].1, Layout::Nchw));
+        assert_eq!(layouts[2], (Layout::Nchw, Layout::Nchw));
+        // A layout that is not the one a convolution reads is refused.
+        let wrong = Padded {
+            pad: 0,
+            hp: 17,
+            wp: 17,
+            cs: 8,
         };
-        assert!(g.depth() > DIRECT_MAX_DEPTH);
-        let w = Tensor::from_shape(&[8, 4, 3, 3], &noise(288, 9))?;
-        assert!(!PlaneConv::new(g, &w, &tensor1(&noise(8, 10)), vec![])?.is_direct());
+        assert!(
+            ops[1]
+                .with_layouts(Layout::Padded(wrong), Layout::Nchw)
+                .is_err()
+        );
         Ok(())
     }
 
@@ -1413,7 +1208,7 @@ mod tests {
             .into_optimized()?
             .into_runnable()?
             .run(tvec!(x.clone().into_tvalue()))?;
-        assert_eq!(fuse_convs(&mut m)?, 1);
+        assert_eq!(fuse_convs(&mut m)?, served());
         assert!(
             m.nodes.iter().any(|n| n.op_is::<TypedBinOp>()),
             "the relu was absorbed"

@@ -14,6 +14,7 @@
 //! Ok::<(), curb_infer::Error>(())
 //! ```
 
+pub mod broadcast;
 pub mod conv;
 pub mod error;
 pub mod runtime;

@@ -51,8 +51,7 @@ impl Default for InferOptions {
 
 /// Frames in one run of the plan that [`InferOptions::frames`] makes: tract reads the fully
 /// connected layers' weights once per run instead of once per frame, and each convolution
-/// still runs frame by frame from its own phase planes, so every frame's logits are those of
-/// a batch-1 run (the last run of a batch is zero-padded).
+/// still runs frame by frame, so every frame's logits are those of a batch-1 run (the last run of a batch is zero-padded).
 pub const FRAMES_BATCH: usize = 8;
 
 impl InferOptions {

@@ -33,7 +33,7 @@ pub(crate) struct Args {
     #[arg(long)]
     profile: bool,
     /// Run the convolutions on tract's own plan (Pad + im2col + matrix kernel) instead of
-    /// curb-infer's phase-plane convolution, to compare the two.
+    /// curb-infer's `PlaneConv`, to compare the two.
     #[arg(long)]
     tract_conv: bool,
 }
@@ -58,7 +58,7 @@ pub(crate) struct BenchResult {
     /// The build the figures come from: `release` (no debug assertions in curbfuse or its
     /// dependencies) or `dev`.
     pub(crate) profile: &'static str,
-    /// Which convolution ran: `plane` (curb-infer's phase-plane convolution) or `tract`.
+    /// Which convolution ran: `plane` (curb-infer's `PlaneConv`) or `tract`.
     pub(crate) conv: &'static str,
 }
 

@@ -1,0 +1,597 @@
+//! The arithmetic of [`crate::conv::PlaneConv`]: a convolution as tiles of `N` output pixels ×
+//! `V` vectors of [`LANES`] output channels, every tap's input value broadcast from a
+//! channel-last image whose zero padding is in place.
+//!
+//! A tile keeps its `N·V` accumulators in vector registers. Per tap it loads the tile's `V`
+//! weight vectors once and broadcasts one input value per pixel: `V + N` loads for `N·V` fused
+//! multiply-adds (2 vectors × 6 pixels: 8 loads for 12), and the image is never gathered into
+//! panels. A tile of a channel-last output is stored as `N` runs of `V` whole vectors.
+//!
+//! On the AMD EPYC (Zen 2) this was measured on, a vector load costs about as much issue
+//! bandwidth as a multiply-add: 12 multiply-adds a tap with no load run at about 5.5 G a second
+//! on one core, with 4, 8 or 12 loads at 3.9, 3.1 and 2.6 G. So the tile is the one with the
+//! fewest loads per multiply-add that fits the 16 AVX2 registers without a spill (3 × 4, 3 + 4
+//! loads for 12, needs all 16, and the compiler spills one); a tile of 1 vector × 12 pixels (13
+//! loads) serves an odd vector count.
+//!
+//! Every output is one chain of fused multiply-adds from zero in the weights' tap order, then
+//! the bias and the element-wise steps in order, each rounded once: the values tract's own
+//! matrix kernels give for the same convolution.
+
+/// f32 lanes in one vector of output channels.
+pub const LANES: usize = 8;
+
+/// Pixels of the widest tile: tables of pixel offsets are padded to a whole number of them.
+pub const MAX_TILE: usize = 12;
+
+/// Pixels computed for every block of channels before the next ones (a whole number of tiles
+/// of every width).
+const CHUNK: usize = 48;
+
+/// One vector of output channels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C, align(32))]
+pub struct Lanes(pub [f32; LANES]);
+
+/// What an element-wise step after the sum does with its channel's value `v`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum StepKind {
+    /// `y + v`.
+    Add,
+    /// `max(y, v)`.
+    Max,
+    /// `y · v`.
+    Mul,
+}
+
+/// Output channels `c0 .. c0 + 8·v` of a [`Kernel`] (channels past the last are zero weights).
+#[derive(Debug, Clone, PartialEq)]
+struct Block {
+    c0: usize,
+    v: usize,
+    /// `[depth][v]`: tap `t`'s weights of the block's channels.
+    weights: Vec<Lanes>,
+    /// `[steps][v]`: each step's values of the block's channels.
+    steps: Vec<Lanes>,
+}
+
+/// Where a [`Kernel`] writes the outputs of one image.
+pub enum Store<'a> {
+    /// Channel-last: pixel `p`'s channel `c` at `y[pos[p] + c]`, for every `c` below
+    /// [`Kernel::stride`] (the channels past `C_out` get zeros' images: bias and steps of 0).
+    ChannelLast {
+        /// The image's output.
+        y: &'a mut [f32],
+        /// Offset of every pixel's first channel.
+        pos: &'a [usize],
+    },
+    /// Channel-first: pixel `p`'s channel `c` at `y[c·m + p]` (`m` pixels).
+    ChannelFirst {
+        /// The image's output, `[C_out, m]`.
+        y: &'a mut [f32],
+    },
+}
+
+/// A convolution's weights, bias and element-wise steps, laid out once for the tiles.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Kernel {
+    c_out: usize,
+    /// Input offset of every tap relative to its pixel's first tap, in the weights' order.
+    taps: Vec<usize>,
+    kinds: Vec<StepKind>,
+    blocks: Vec<Block>,
+}
+
+/// Vectors per block for `n` vectors of channels: twos, and a one for an odd count. A tile of
+/// 2 vectors × 6 pixels keeps 12 accumulators, the two weight vectors and one broadcast value
+/// in 15 of the 16 AVX2 registers (3 × 4 would need all 16, and the compiler spills one).
+fn block_sizes(n: usize) -> Vec<usize> {
+    let mut sizes = vec![2; n / 2];
+    if n % 2 == 1 {
+        sizes.push(1);
+    }
+    sizes
+}
+
+impl Kernel {
+    /// A kernel for `weights` (`[C_out, depth]` row-major, each row in tap order) whose tap `t`
+    /// reads the input at `taps[t]` past its pixel's first tap, followed by the bias
+    /// (`[C_out]`, added first) and `steps` (each a kind and its `[C_out]` values) in order.
+    pub fn new(
+        c_out: usize,
+        weights: &[f32],
+        taps: Vec<usize>,
+        bias: &[f32],
+        steps: &[(StepKind, Vec<f32>)],
+    ) -> Self {
+        let depth = taps.len();
+        debug_assert_eq!(weights.len(), c_out * depth);
+        let mut kinds = vec![StepKind::Add];
+        kinds.extend(steps.iter().map(|(k, _)| *k));
+        let values: Vec<&[f32]> = std::iter::once(bias)
+            .chain(steps.iter().map(|(_, v)| &v[..]))
+            .collect();
+        let lanes = |c0: usize, v: usize, value: &dyn Fn(usize) -> f32| -> Vec<Lanes> {
+            (0..v)
+                .map(|j| {
+                    Lanes(std::array::from_fn(|l| {
+                        let c = c0 + j * LANES + l;
+                        if c < c_out { value(c) } else { 0.0 }
+                    }))
+                })
+                .collect()
+        };
+        let mut blocks = Vec::new();
+        let mut c0 = 0;
+        for v in block_sizes(c_out.div_ceil(LANES)) {
+            let weights = (0..depth)
+                .flat_map(|t| lanes(c0, v, &|c| weights[c * depth + t]))
+                .collect();
+            let steps = values
+                .iter()
+                .flat_map(|vals| lanes(c0, v, &|c| vals[c]))
+                .collect();
+            blocks.push(Block {
+                c0,
+                v,
+                weights,
+                steps,
+            });
+            c0 += v * LANES;
+        }
+        Kernel {
+            c_out,
+            taps,
+            kinds,
+            blocks,
+        }
+    }
+
+    /// Channel stride of a channel-last output: `C_out` rounded up to whole vectors.
+    pub fn stride(&self) -> usize {
+        self.c_out.div_ceil(LANES) * LANES
+    }
+
+    /// Largest input offset of a tap past its pixel's first tap.
+    pub fn reach(&self) -> usize {
+        self.taps.iter().copied().max().unwrap_or(0)
+    }
+
+    /// Compute `m` output pixels of one image: pixel `p`'s first tap is `x[bases[p]]`, `bases`
+    /// holding at least `m` rounded up to [`MAX_TILE`] offsets (the ones past `m` repeat a
+    /// valid one), each at most `x.len() − 1 −` [`Self::reach`].
+    ///
+    /// # Panics
+    /// When `bases` or `store` break those bounds.
+    pub fn run(&self, x: &[f32], bases: &[usize], m: usize, mut store: Store<'_>) {
+        let tiles = m.div_ceil(MAX_TILE) * MAX_TILE;
+        assert!(
+            bases.len() >= tiles,
+            "{} pixel offsets for {m} pixels",
+            bases.len()
+        );
+        let far = bases[..tiles].iter().max().copied().unwrap_or(0) + self.reach();
+        assert!(far < x.len(), "a tap at {far} of {} input values", x.len());
+        match &store {
+            Store::ChannelLast { y, pos } => {
+                assert!(
+                    pos.len() >= m,
+                    "{} output offsets for {m} pixels",
+                    pos.len()
+                );
+                let top = pos[..m].iter().max().copied().unwrap_or(0) + self.stride();
+                assert!(top <= y.len(), "outputs to {top} of {}", y.len());
+            }
+            Store::ChannelFirst { y } => assert!(self.c_out * m <= y.len()),
+        }
+        // Chunk by chunk of pixels, every block of channels while the chunk's input is in the
+        // first- or second-level cache.
+        for p0 in (0..m).step_by(CHUNK) {
+            let pixels = p0..m.min(p0 + CHUNK);
+            for b in &self.blocks {
+                match b.v {
+                    1 => run_block::<1, 12>(self, b, x, bases, pixels.clone(), m, &mut store),
+                    _ => run_block::<2, 6>(self, b, x, bases, pixels.clone(), m, &mut store),
+                }
+            }
+        }
+    }
+}
+
+/// Block `b` (of `V` vectors) over `m` pixels, on this machine's vector unit.
+fn run_block<const V: usize, const N: usize>(
+    k: &Kernel,
+    b: &Block,
+    x: &[f32],
+    bases: &[usize],
+    pixels: std::ops::Range<usize>,
+    m: usize,
+    store: &mut Store<'_>,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has AVX2 and FMA; `Kernel::run` checked the bounds `tiles` relies on.
+        #[allow(unsafe_code)]
+        unsafe {
+            avx2::tiles::<V, N>(k, b, x, bases, pixels, m, store)
+        };
+        return;
+    }
+    #[cfg(target_arch = "aarch64")]
+    {
+        // SAFETY: NEON is part of every aarch64 target; `Kernel::run` checked the bounds.
+        #[allow(unsafe_code)]
+        unsafe {
+            neon::tiles::<V, N>(k, b, x, bases, pixels, m, store)
+        };
+        return;
+    }
+    #[allow(unreachable_code)]
+    // SAFETY: plain arrays; `Kernel::run` checked the bounds.
+    #[allow(unsafe_code)]
+    unsafe {
+        tiles::<[f32; LANES], V, N>(k, b, x, bases, pixels, m, store)
+    }
+}
+
+/// The vector operations a tile needs, on one vector of [`LANES`] f32.
+///
+/// # Safety
+/// Every method may be a CPU instruction of a feature the caller must have checked; the
+/// pointers must be valid for `LANES` values (one for `splat_at`), `load`'s aligned for a
+/// [`Lanes`].
+#[allow(unsafe_code)]
+unsafe trait Vector: Copy {
+    unsafe fn zero() -> Self;
+    unsafe fn load(p: *const f32) -> Self;
+    unsafe fn splat_at(p: *const f32) -> Self;
+    /// `self + a·b`, rounded once.
+    unsafe fn fma(self, a: Self, b: Self) -> Self;
+    unsafe fn add(self, o: Self) -> Self;
+    unsafe fn mul(self, o: Self) -> Self;
+    unsafe fn max(self, o: Self) -> Self;
+    unsafe fn store(self, p: *mut f32);
+}
+
+/// Plain arrays: what any target computes, one lane at a time.
+// SAFETY: plain loads and stores within the LANES values the caller vouches for.
+#[allow(unsafe_code)]
+unsafe impl Vector for [f32; LANES] {
+    #[inline(always)]
+    unsafe fn zero() -> Self {
+        [0.0; LANES]
+    }
+    #[inline(always)]
+    unsafe fn load(p: *const f32) -> Self {
+        unsafe { *(p as *const [f32; LANES]) }
+    }
+    #[inline(always)]
+    unsafe fn splat_at(p: *const f32) -> Self {
+        unsafe { [*p; LANES] }
+    }
+    #[inline(always)]
+    unsafe fn fma(self, a: Self, b: Self) -> Self {
+        std::array::from_fn(|l| a[l].mul_add(b[l], self[l]))
+    }
+    #[inline(always)]
+    unsafe fn add(self, o: Self) -> Self {
+        std::array::from_fn(|l| self[l] + o[l])
+    }
+    #[inline(always)]
+    unsafe fn mul(self, o: Self) -> Self {
+        std::array::from_fn(|l| self[l] * o[l])
+    }
+    #[inline(always)]
+    unsafe fn max(self, o: Self) -> Self {
+        std::array::from_fn(|l| self[l].max(o[l]))
+    }
+    #[inline(always)]
+    unsafe fn store(self, p: *mut f32) {
+        unsafe { std::ptr::copy_nonoverlapping(self.as_ptr(), p, LANES) }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+mod avx2 {
+    use super::{Block, Kernel, LANES, Store, Vector};
+    use std::arch::x86_64::*;
+
+    /// One AVX2 register.
+    #[derive(Clone, Copy)]
+    struct Ymm(__m256);
+
+    // SAFETY: AVX2 and FMA instructions, which `tiles`'s callers checked for.
+    unsafe impl Vector for Ymm {
+        #[inline(always)]
+        unsafe fn zero() -> Self {
+            Ymm(unsafe { _mm256_setzero_ps() })
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f32) -> Self {
+            Ymm(unsafe { _mm256_load_ps(p) })
+        }
+        #[inline(always)]
+        unsafe fn splat_at(p: *const f32) -> Self {
+            Ymm(unsafe { _mm256_broadcast_ss(&*p) })
+        }
+        #[inline(always)]
+        unsafe fn fma(self, a: Self, b: Self) -> Self {
+            Ymm(unsafe { _mm256_fmadd_ps(a.0, b.0, self.0) })
+        }
+        #[inline(always)]
+        unsafe fn add(self, o: Self) -> Self {
+            Ymm(unsafe { _mm256_add_ps(self.0, o.0) })
+        }
+        #[inline(always)]
+        unsafe fn mul(self, o: Self) -> Self {
+            Ymm(unsafe { _mm256_mul_ps(self.0, o.0) })
+        }
+        #[inline(always)]
+        unsafe fn max(self, o: Self) -> Self {
+            Ymm(unsafe { _mm256_max_ps(self.0, o.0) })
+        }
+        #[inline(always)]
+        unsafe fn store(self, p: *mut f32) {
+            unsafe { _mm256_storeu_ps(p, self.0) }
+        }
+    }
+
+    const _: () = assert!(LANES == 8);
+
+    /// [`super::tiles`] on AVX2 registers.
+    ///
+    /// # Safety
+    /// The CPU has AVX2 and FMA, and the bounds of [`Kernel::run`] hold.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn tiles<const V: usize, const N: usize>(
+        k: &Kernel,
+        b: &Block,
+        x: &[f32],
+        bases: &[usize],
+        pixels: std::ops::Range<usize>,
+        m: usize,
+        store: &mut Store<'_>,
+    ) {
+        unsafe { super::tiles::<Ymm, V, N>(k, b, x, bases, pixels, m, store) }
+    }
+}
+
+#[cfg(target_arch = "aarch64")]
+#[allow(unsafe_code)]
+mod neon {
+    use super::{Block, Kernel, LANES, Store, Vector};
+    use std::arch::aarch64::*;
+
+    /// Two NEON registers.
+    #[derive(Clone, Copy)]
+    struct Q2(float32x4_t, float32x4_t);
+
+    // SAFETY: NEON instructions, part of every aarch64 target.
+    unsafe impl Vector for Q2 {
+        #[inline(always)]
+        unsafe fn zero() -> Self {
+            unsafe { Q2(vdupq_n_f32(0.0), vdupq_n_f32(0.0)) }
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f32) -> Self {
+            unsafe { Q2(vld1q_f32(p), vld1q_f32(p.add(4))) }
+        }
+        #[inline(always)]
+        unsafe fn splat_at(p: *const f32) -> Self {
+            unsafe {
+                let v = vld1q_dup_f32(p);
+                Q2(v, v)
+            }
+        }
+        #[inline(always)]
+        unsafe fn fma(self, a: Self, b: Self) -> Self {
+            unsafe { Q2(vfmaq_f32(self.0, a.0, b.0), vfmaq_f32(self.1, a.1, b.1)) }
+        }
+        #[inline(always)]
+        unsafe fn add(self, o: Self) -> Self {
+            unsafe { Q2(vaddq_f32(self.0, o.0), vaddq_f32(self.1, o.1)) }
+        }
+        #[inline(always)]
+        unsafe fn mul(self, o: Self) -> Self {
+            unsafe { Q2(vmulq_f32(self.0, o.0), vmulq_f32(self.1, o.1)) }
+        }
+        #[inline(always)]
+        unsafe fn max(self, o: Self) -> Self {
+            unsafe { Q2(vmaxnmq_f32(self.0, o.0), vmaxnmq_f32(self.1, o.1)) }
+        }
+        #[inline(always)]
+        unsafe fn store(self, p: *mut f32) {
+            unsafe {
+                vst1q_f32(p, self.0);
+                vst1q_f32(p.add(4), self.1);
+            }
+        }
+    }
+
+    const _: () = assert!(LANES == 8);
+
+    /// [`super::tiles`] on NEON registers.
+    ///
+    /// # Safety
+    /// The bounds of [`Kernel::run`] hold.
+    #[target_feature(enable = "neon")]
+    pub(super) unsafe fn tiles<const V: usize, const N: usize>(
+        k: &Kernel,
+        b: &Block,
+        x: &[f32],
+        bases: &[usize],
+        pixels: std::ops::Range<usize>,
+        m: usize,
+        store: &mut Store<'_>,
+    ) {
+        unsafe { super::tiles::<Q2, V, N>(k, b, x, bases, pixels, m, store) }
+    }
+}
+
+/// Every tile of block `b` (of `V` vectors) over `m` pixels, `N` pixels at a time, on vectors
+/// `T`.
+///
+/// # Safety
+/// `T`'s instructions are available, and the bounds of [`Kernel::run`] hold.
+#[inline(always)]
+#[allow(unsafe_code)]
+unsafe fn tiles<T: Vector, const V: usize, const N: usize>(
+    k: &Kernel,
+    b: &Block,
+    x: &[f32],
+    bases: &[usize],
+    pixels: std::ops::Range<usize>,
+    m: usize,
+    store: &mut Store<'_>,
+) {
+    let depth = k.taps.len();
+    debug_assert_eq!(b.weights.len(), depth * V);
+    let w = b.weights.as_ptr() as *const f32;
+    let steps = b.steps.as_ptr() as *const f32;
+    let xp = x.as_ptr();
+    for p0 in pixels.step_by(N) {
+        let base: &[usize; N] = bases[p0..p0 + N]
+            .try_into()
+            .unwrap_or_else(|_| unreachable!());
+        // SAFETY (every block below): `Kernel::run` checked that each tap of each pixel of
+        // `bases` lies in `x` and each store in `y`; a block's weights are `depth × V` vectors
+        // and its steps `kinds × V`, each aligned as a `Lanes`.
+        unsafe {
+            let mut acc = [[T::zero(); V]; N];
+            let mut wt = w;
+            for &off in &k.taps {
+                let mut wv = [T::zero(); V];
+                for (v, slot) in wv.iter_mut().enumerate() {
+                    *slot = T::load(wt.add(v * LANES));
+                }
+                for n in 0..N {
+                    let xv = T::splat_at(xp.add(base[n] + off));
+                    for v in 0..V {
+                        acc[n][v] = acc[n][v].fma(wv[v], xv);
+                    }
+                }
+                wt = wt.add(V * LANES);
+            }
+            for (i, &kind) in k.kinds.iter().enumerate() {
+                for v in 0..V {
+                    let sv = T::load(steps.add((i * V + v) * LANES));
+                    for a in acc.iter_mut() {
+                        a[v] = match kind {
+                            StepKind::Add => a[v].add(sv),
+                            StepKind::Max => a[v].max(sv),
+                            StepKind::Mul => a[v].mul(sv),
+                        };
+                    }
+                }
+            }
+            let valid = N.min(m - p0);
+            match store {
+                Store::ChannelLast { y, pos } => {
+                    let yp = y.as_mut_ptr();
+                    for (a, &q) in acc.iter().zip(&pos[p0..p0 + valid]) {
+                        for (v, av) in a.iter().enumerate() {
+                            av.store(yp.add(q + b.c0 + v * LANES));
+                        }
+                    }
+                }
+                Store::ChannelFirst { y } => {
+                    for (n, a) in acc.iter().enumerate().take(valid) {
+                        for (j, av) in a.iter().enumerate() {
+                            let mut lanes = [0f32; LANES];
+                            av.store(lanes.as_mut_ptr());
+                            for (l, &v) in lanes.iter().enumerate() {
+                                let c = b.c0 + j * LANES + l;
+                                if c < k.c_out {
+                                    y[c * m + p0 + n] = v;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn blocks_cover_every_vector_in_twos_and_one_one() {
+        for n in 1..=20 {
+            let sizes = block_sizes(n);
+            assert_eq!(sizes.iter().sum::<usize>(), n, "{n}: {sizes:?}");
+            assert_eq!(
+                sizes.iter().filter(|&&v| v == 1).count(),
+                n % 2,
+                "{n}: {sizes:?}"
+            );
+        }
+        assert_eq!(block_sizes(5), [2, 2, 1]);
+    }
+
+    /// A 1-D "convolution" of 3 taps over a row, against the sum written out, for channel
+    /// counts that fill a block of two vectors, need a block of one, or fill no vector, and
+    /// pixel counts below, at and past one tile.
+    #[test]
+    fn every_output_is_the_chain_of_its_taps_then_the_steps() {
+        for (c_out, m) in [(11, 7), (36, 25), (3, 13), (16, 12)] {
+            let taps = vec![0, 1, 2];
+            let weights: Vec<f32> = (0..c_out * 3).map(|i| (i as f32 * 0.37).sin()).collect();
+            let bias: Vec<f32> = (0..c_out).map(|c| c as f32 * 0.1 - 0.5).collect();
+            let scale: Vec<f32> = (0..c_out).map(|c| 1.0 - c as f32 * 0.05).collect();
+            let shift: Vec<f32> = (0..c_out).map(|c| (c as f32).cos()).collect();
+            let steps = vec![
+                (StepKind::Max, vec![0.0; c_out]),
+                (StepKind::Mul, scale.clone()),
+                (StepKind::Add, shift.clone()),
+            ];
+            let k = Kernel::new(c_out, &weights, taps, &bias, &steps);
+            let cs = c_out.div_ceil(LANES) * LANES;
+            assert_eq!(k.stride(), cs);
+            assert_eq!(k.reach(), 2);
+            let x: Vec<f32> = (0..m + 2).map(|i| (i as f32 * 0.71).cos()).collect();
+            let mut bases: Vec<usize> = (0..m).collect();
+            bases.resize(m.div_ceil(MAX_TILE) * MAX_TILE, m - 1);
+            let want = |c: usize, p: usize| {
+                let mut s = 0f32;
+                for t in 0..3 {
+                    s = weights[c * 3 + t].mul_add(x[p + t], s);
+                }
+                (s + bias[c]).max(0.0) * scale[c] + shift[c]
+            };
+            let mut first = vec![f32::NAN; c_out * m];
+            k.run(&x, &bases, m, Store::ChannelFirst { y: &mut first });
+            // Pixels one slot apart, so that a store past a pixel's channels would show.
+            let pos: Vec<usize> = (0..m).map(|p| 2 * p * cs).collect();
+            let mut last = vec![f32::NAN; 2 * m * cs];
+            k.run(
+                &x,
+                &bases,
+                m,
+                Store::ChannelLast {
+                    y: &mut last,
+                    pos: &pos,
+                },
+            );
+            for c in 0..c_out {
+                for p in 0..m {
+                    let w = want(c, p).to_bits();
+                    assert_eq!(first[c * m + p].to_bits(), w, "{c_out}: {c} {p}");
+                    assert_eq!(last[2 * p * cs + c].to_bits(), w, "{c_out}: {c} {p}");
+                }
+            }
+            for p in 0..m {
+                let past = &last[2 * p * cs..][c_out..2 * cs];
+                // The channels past C_out hold zeros, and the slot after a pixel is untouched.
+                assert!(past[..cs - c_out].iter().all(|&v| v == 0.0), "{c_out}: {p}");
+                assert!(
+                    past[cs - c_out..].iter().all(|v| v.is_nan()),
+                    "{c_out}: {p}"
+                );
+            }
+        }
+    }
+}
