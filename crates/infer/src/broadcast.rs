@@ -7,12 +7,13 @@
 //! multiply-adds (2 vectors × 6 pixels: 8 loads for 12), and the image is never gathered into
 //! panels. A tile of a channel-last output is stored as `N` runs of `V` whole vectors.
 //!
-//! On the AMD EPYC (Zen 2) this was measured on, a vector load costs about as much issue
-//! bandwidth as a multiply-add: 12 multiply-adds a tap with no load run at about 5.5 G a second
-//! on one core, with 4, 8 or 12 loads at 3.9, 3.1 and 2.6 G. So the tile is the one with the
-//! fewest loads per multiply-add that fits the 16 AVX2 registers without a spill (3 × 4, 3 + 4
-//! loads for 12, needs all 16, and the compiler spills one); a tile of 1 vector × 12 pixels (13
-//! loads) serves an odd vector count.
+//! The tile shapes are the fastest ones measured on one core of the AMD EPYC (Zen 2, AVX2)
+//! this was built on, in a micro-benchmark with the operands in the first-level cache: 12
+//! independent multiply-adds with no load run at 6.2–6.3 G a second, the 2 × 6 tile at
+//! 5.4–6.0 G; a 3 × 4 tile (3 + 4 loads for 12) needs all 16 AVX2 registers and the compiler
+//! spills one (2.5 G). An odd vector count takes one block of 3 vectors × 3 pixels (13
+//! registers; in place it ran conv 24 → 36 about 20 % faster than a block of 1 vector × 8 or
+//! 10 pixels, whose pixel offsets crowd the general registers).
 //!
 //! Every output is one chain of fused multiply-adds from zero in the weights' tap order, then
 //! the bias and the element-wise steps in order, each rounded once: the values tract's own
@@ -21,11 +22,11 @@
 /// f32 lanes in one vector of output channels.
 pub const LANES: usize = 8;
 
-/// Pixels of the widest tile: tables of pixel offsets are padded to a whole number of them.
-pub const MAX_TILE: usize = 12;
+/// Pixels of the widest tile: a table of pixel offsets holds this many past the last pixel.
+pub const MAX_TILE: usize = 8;
 
 /// Pixels computed for every block of channels before the next ones (a whole number of tiles
-/// of every width).
+/// of every width: 3, 6 and 8).
 const CHUNK: usize = 48;
 
 /// One vector of output channels.
@@ -82,15 +83,20 @@ pub struct Kernel {
     blocks: Vec<Block>,
 }
 
-/// Vectors per block for `n` vectors of channels: twos, and a one for an odd count. A tile of
-/// 2 vectors × 6 pixels keeps 12 accumulators, the two weight vectors and one broadcast value
-/// in 15 of the 16 AVX2 registers (3 × 4 would need all 16, and the compiler spills one).
+/// Vectors per block for `n` vectors of channels: twos, and for an odd count one three (or a
+/// lone one). A tile of 2 vectors × 6 pixels keeps 12 accumulators, the two weight vectors
+/// and one broadcast value in 15 of the 16 AVX2 registers; 3 vectors × 3 pixels, 13 of them.
 fn block_sizes(n: usize) -> Vec<usize> {
-    let mut sizes = vec![2; n / 2];
-    if n % 2 == 1 {
-        sizes.push(1);
+    match n {
+        0 => Vec::new(),
+        1 => vec![1],
+        _ if n % 2 == 1 => {
+            let mut sizes = vec![2; (n - 3) / 2];
+            sizes.push(3);
+            sizes
+        }
+        _ => vec![2; n / 2],
     }
-    sizes
 }
 
 impl Kernel {
@@ -158,13 +164,13 @@ impl Kernel {
     }
 
     /// Compute `m` output pixels of one image: pixel `p`'s first tap is `x[bases[p]]`, `bases`
-    /// holding at least `m` rounded up to [`MAX_TILE`] offsets (the ones past `m` repeat a
-    /// valid one), each at most `x.len() − 1 −` [`Self::reach`].
+    /// holding `m +` [`MAX_TILE`] offsets (the ones past `m` repeat a valid one), each at most
+    /// `x.len() − 1 −` [`Self::reach`].
     ///
     /// # Panics
     /// When `bases` or `store` break those bounds.
     pub fn run(&self, x: &[f32], bases: &[usize], m: usize, mut store: Store<'_>) {
-        let tiles = m.div_ceil(MAX_TILE) * MAX_TILE;
+        let tiles = m + MAX_TILE;
         assert!(
             bases.len() >= tiles,
             "{} pixel offsets for {m} pixels",
@@ -190,7 +196,8 @@ impl Kernel {
             let pixels = p0..m.min(p0 + CHUNK);
             for b in &self.blocks {
                 match b.v {
-                    1 => run_block::<1, 12>(self, b, x, bases, pixels.clone(), m, &mut store),
+                    1 => run_block::<1, 8>(self, b, x, bases, pixels.clone(), m, &mut store),
+                    3 => run_block::<3, 3>(self, b, x, bases, pixels.clone(), m, &mut store),
                     _ => run_block::<2, 6>(self, b, x, bases, pixels.clone(), m, &mut store),
                 }
             }
@@ -450,6 +457,7 @@ unsafe fn tiles<T: Vector, const V: usize, const N: usize>(
     let w = b.weights.as_ptr() as *const f32;
     let steps = b.steps.as_ptr() as *const f32;
     let xp = x.as_ptr();
+    let end = pixels.end;
     for p0 in pixels.step_by(N) {
         let base: &[usize; N] = bases[p0..p0 + N]
             .try_into()
@@ -485,7 +493,7 @@ unsafe fn tiles<T: Vector, const V: usize, const N: usize>(
                     }
                 }
             }
-            let valid = N.min(m - p0);
+            let valid = N.min(end - p0);
             match store {
                 Store::ChannelLast { y, pos } => {
                     let yp = y.as_mut_ptr();
@@ -519,17 +527,16 @@ mod tests {
     use super::*;
 
     #[test]
-    fn blocks_cover_every_vector_in_twos_and_one_one() {
+    fn blocks_cover_every_vector_in_twos_and_at_most_one_other() {
         for n in 1..=20 {
             let sizes = block_sizes(n);
             assert_eq!(sizes.iter().sum::<usize>(), n, "{n}: {sizes:?}");
-            assert_eq!(
-                sizes.iter().filter(|&&v| v == 1).count(),
-                n % 2,
-                "{n}: {sizes:?}"
-            );
+            let others = sizes.iter().filter(|&&v| v != 2).count();
+            assert_eq!(others, n % 2, "{n}: {sizes:?}");
+            assert!(n == 1 || !sizes.contains(&1), "{n}: {sizes:?}");
         }
-        assert_eq!(block_sizes(5), [2, 2, 1]);
+        assert_eq!(block_sizes(5), [2, 3]);
+        assert_eq!(block_sizes(3), [3]);
     }
 
     /// A 1-D "convolution" of 3 taps over a row, against the sum written out, for channel
@@ -554,7 +561,7 @@ mod tests {
             assert_eq!(k.reach(), 2);
             let x: Vec<f32> = (0..m + 2).map(|i| (i as f32 * 0.71).cos()).collect();
             let mut bases: Vec<usize> = (0..m).collect();
-            bases.resize(m.div_ceil(MAX_TILE) * MAX_TILE, m - 1);
+            bases.resize(m + MAX_TILE, m - 1);
             let want = |c: usize, p: usize| {
                 let mut s = 0f32;
                 for t in 0..3 {

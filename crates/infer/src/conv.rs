@@ -34,7 +34,7 @@ use tract_onnx::tract_core::ops::cnn::{Conv, KernelFormat};
 use tract_onnx::tract_core::ops::math::{Add, Max, Mul};
 use tract_onnx::tract_core::ops::nn::DataFormat;
 
-use crate::broadcast::{Kernel, LANES, MAX_TILE, StepKind, Store};
+use crate::broadcast::{Kernel, MAX_TILE, StepKind, Store};
 
 /// Geometry of one convolution: square kernel, one stride, input and output sides in pixels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -276,7 +276,7 @@ impl PlaneConv {
             .map(|p| ((p / g.wo * s) * wp + p % g.wo * s) * cs)
             .collect();
         let last = bases.last().copied().unwrap_or(0);
-        bases.resize(g.m().div_ceil(MAX_TILE) * MAX_TILE, last);
+        bases.resize(g.m() + MAX_TILE, last);
         let steps = post
             .iter()
             .map(|p| {
@@ -724,7 +724,7 @@ fn link(model: &mut TypedModel) -> TractResult<usize> {
             continue;
         }
         let g = &reader.geom;
-        let layout = Layout::Padded(g.padded_input(g.c_in.div_ceil(LANES) * LANES));
+        let layout = Layout::Padded(g.padded_input(writer.kernel.stride()));
         let reader = reader.with_layouts(layout, reader.output)?;
         let writer = writer.with_layouts(writer.input, layout)?;
         let writer_in = model.outlet_fact(model.nodes[src.node].inputs[0])?.clone();
@@ -741,6 +741,7 @@ fn link(model: &mut TypedModel) -> TractResult<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::broadcast::LANES;
     use tract_onnx::tract_core::ops::cnn::{PaddingSpec, PoolSpec};
     use tract_onnx::tract_core::ops::math;
 
