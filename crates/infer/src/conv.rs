@@ -244,6 +244,7 @@ impl PlaneConv {
         )
     }
 
+    /// The op with its tables for `input` and `output`.
     fn build(
         geom: PlaneGeom,
         input: Layout,
@@ -253,6 +254,17 @@ impl PlaneConv {
         post: Vec<PostOp>,
     ) -> TractResult<Self> {
         let g = &geom;
+        for p in &post {
+            if let PostOp::Mul(v) | PostOp::Add(v) = p {
+                ensure!(
+                    v.len() == g.c_out,
+                    "{} {} values for {} channels",
+                    p.name(),
+                    v.len(),
+                    g.c_out
+                );
+            }
+        }
         let read = match input {
             Layout::Nchw => g.padded_input(g.c_in),
             Layout::Padded(p) => {
