@@ -49,10 +49,14 @@ impl Default for InferOptions {
     }
 }
 
-/// Frames in one run of the plan that [`InferOptions::frames`] makes: tract reads the fully
-/// connected layers' weights once per run instead of once per frame, and each convolution
-/// still runs frame by frame, so every frame's logits are those of a batch-1 run (the last run of a batch is zero-padded).
-pub const FRAMES_BATCH: usize = 8;
+/// Frames in one run of the plan that [`InferOptions::frames`] makes. A plan for several frames
+/// reads the fully connected layers' weights once per run instead of once per frame, but the
+/// activations of all its frames no longer stay in the cache (10 MB after the first
+/// convolution for 8 frames): on one core of an AMD EPYC (Zen 2), 1 frame a run gave 672–696
+/// frames/s against 627–688 for 4 and 625–642 for 8. Every frame's logits are those of a
+/// batch-1 run whatever the value (a batch longer than a run goes in chunks, the last one
+/// zero-padded).
+pub const FRAMES_BATCH: usize = 1;
 
 impl InferOptions {
     /// Many frames on `workers` threads: a plan made for [`FRAMES_BATCH`] frames, one state

@@ -355,7 +355,7 @@ fn workers_return_every_frame_in_order_on_every_plan() -> Result<()> {
 fn frames_and_stream_plans_fix_their_batch_and_give_every_frame() -> Result<()> {
     let dir = tmp();
     let path = write_model(dir.path(), &spec(Branches::Fusion))?;
-    // 11 frames: one whole run of the frames plan and a padded one.
+    // 11 frames: whole runs of the frames plan (and a padded one, for a plan of several).
     let (batch, want) = fusion_frames(11)?;
     for workers in [1, 3] {
         for (opts, fixed) in [

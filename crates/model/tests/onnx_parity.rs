@@ -148,8 +148,8 @@ fn check(branches: Branches, batchnorm: bool, seed: u64) -> R<f32> {
             }
         }
     }
-    // The plan `val` runs (several frames a run, the last one padded; two workers) gives every
-    // frame the very bits of the batch-1 plan that `predict` runs.
+    // The plan `val` runs (`FRAMES_BATCH` frames a run, the last one padded; two workers) gives
+    // every frame the very bits of the batch-1 plan that `predict` runs.
     let mut frames = OnnxModel::load(&path, InferOptions::frames(2))?;
     assert_eq!(frames.fixed_batch(), Some(curb_infer::FRAMES_BATCH));
     for batch in [&random, &real] {

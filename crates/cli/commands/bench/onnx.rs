@@ -166,7 +166,7 @@ pub(crate) fn run(args: Args) -> anyhow::Result<()> {
     outln!(
         "tract {} ({} model, {} thread(s), {} build, {} convolution): batch 1 median {:.3} ms, \
          p99 {:.3} ms \
-         ({:.0} frames/s); batches of 32 {:.1} frames/s (plan for {} frames, {} worker(s)); \
+         ({:.0} frames/s); batches of 32 {:.1} frames/s (plan for {} frame(s), {} worker(s)); \
          for comparison: batch 1 on the symbolic-batch plan {:.3} ms, a plan for batch 32 \
          {:.1} frames/s",
         args.model.display(),
