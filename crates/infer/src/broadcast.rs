@@ -103,6 +103,9 @@ impl Kernel {
     /// A kernel for `weights` (`[C_out, depth]` row-major, each row in tap order) whose tap `t`
     /// reads the input at `taps[t]` past its pixel's first tap, followed by the bias
     /// (`[C_out]`, added first) and `steps` (each a kind and its `[C_out]` values) in order.
+    ///
+    /// # Panics
+    /// When `weights`, `bias` or a step's values are not of those lengths.
     pub fn new(
         c_out: usize,
         weights: &[f32],
@@ -111,7 +114,15 @@ impl Kernel {
         steps: &[(StepKind, Vec<f32>)],
     ) -> Self {
         let depth = taps.len();
-        debug_assert_eq!(weights.len(), c_out * depth);
+        assert_eq!(
+            weights.len(),
+            c_out * depth,
+            "weights for {c_out} × {depth} taps"
+        );
+        assert_eq!(bias.len(), c_out, "bias for {c_out} channels");
+        for (kind, v) in steps {
+            assert_eq!(v.len(), c_out, "{kind:?} values for {c_out} channels");
+        }
         let mut kinds = vec![StepKind::Add];
         kinds.extend(steps.iter().map(|(k, _)| *k));
         let values: Vec<&[f32]> = std::iter::once(bias)
