@@ -245,11 +245,13 @@ fn run_block<const V: usize, const N: usize>(
         return;
     }
     #[allow(unreachable_code)]
-    // SAFETY: plain arrays; `Kernel::run` checked the bounds.
-    #[allow(unsafe_code)]
-    unsafe {
-        tiles::<[f32; LANES], V, N>(k, b, x, bases, pixels, m, store)
-    }
+    for_tiles::<N>(bases, pixels, |base, p0, valid| {
+        // SAFETY: plain arrays; `Kernel::run` checked the bounds.
+        #[allow(unsafe_code)]
+        unsafe {
+            tile::<[f32; LANES], V, N>(k, b, x, base, p0, valid, m, store)
+        }
+    });
 }
 
 /// The vector operations a tile needs, on one vector of [`LANES`] f32.
@@ -371,7 +373,32 @@ mod avx2 {
         m: usize,
         store: &mut Store<'_>,
     ) {
-        unsafe { super::tiles::<Ymm, V, N>(k, b, x, bases, pixels, m, store) }
+        super::for_tiles::<N>(bases, pixels, |base, p0, valid| {
+            // SAFETY: as for this function.
+            unsafe { one::<V, N>(k, b, x, base, p0, valid, m, store) }
+        });
+    }
+
+    /// One tile ([`super::tile`]), kept out of line so that the loop over tiles holds few
+    /// values: inlined, its induction variables spill, which costs a shallow convolution
+    /// (9 taps) more than the call.
+    ///
+    /// # Safety
+    /// As for [`tiles`].
+    #[target_feature(enable = "avx2,fma")]
+    #[inline(never)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn one<const V: usize, const N: usize>(
+        k: &Kernel,
+        b: &Block,
+        x: &[f32],
+        base: &[usize; N],
+        p0: usize,
+        valid: usize,
+        m: usize,
+        store: &mut Store<'_>,
+    ) {
+        unsafe { super::tile::<Ymm, V, N>(k, b, x, base, p0, valid, m, store) }
     }
 }
 
@@ -443,36 +470,74 @@ mod neon {
         m: usize,
         store: &mut Store<'_>,
     ) {
-        unsafe { super::tiles::<Q2, V, N>(k, b, x, bases, pixels, m, store) }
+        super::for_tiles::<N>(bases, pixels, |base, p0, valid| {
+            // SAFETY: as for this function.
+            unsafe { one::<V, N>(k, b, x, base, p0, valid, m, store) }
+        });
+    }
+
+    /// One tile ([`super::tile`]), kept out of line so that the loop over tiles holds few
+    /// values: inlined, its induction variables spill, which costs a shallow convolution
+    /// (9 taps) more than the call.
+    ///
+    /// # Safety
+    /// As for [`tiles`].
+    #[target_feature(enable = "neon")]
+    #[inline(never)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn one<const V: usize, const N: usize>(
+        k: &Kernel,
+        b: &Block,
+        x: &[f32],
+        base: &[usize; N],
+        p0: usize,
+        valid: usize,
+        m: usize,
+        store: &mut Store<'_>,
+    ) {
+        unsafe { super::tile::<Q2, V, N>(k, b, x, base, p0, valid, m, store) }
     }
 }
 
-/// Every tile of block `b` (of `V` vectors) over `m` pixels, `N` pixels at a time, on vectors
-/// `T`.
-///
-/// # Safety
-/// `T`'s instructions are available, and the bounds of [`Kernel::run`] hold.
+/// Every tile of `N` pixels of `pixels`: `f(offsets of its pixels' first taps, its first
+/// pixel, how many of its pixels to store)`.
 #[inline(always)]
-#[allow(unsafe_code)]
-unsafe fn tiles<T: Vector, const V: usize, const N: usize>(
-    k: &Kernel,
-    b: &Block,
-    x: &[f32],
+fn for_tiles<const N: usize>(
     bases: &[usize],
     pixels: std::ops::Range<usize>,
-    m: usize,
-    store: &mut Store<'_>,
+    mut f: impl FnMut(&[usize; N], usize, usize),
 ) {
-    let depth = k.taps.len();
-    debug_assert_eq!(b.weights.len(), depth * V);
-    let w = b.weights.as_ptr() as *const f32;
-    let steps = b.steps.as_ptr() as *const f32;
-    let xp = x.as_ptr();
     let end = pixels.end;
     for p0 in pixels.step_by(N) {
         let base: &[usize; N] = bases[p0..p0 + N]
             .try_into()
             .unwrap_or_else(|_| unreachable!());
+        f(base, p0, N.min(end - p0));
+    }
+}
+
+/// One tile of block `b` (of `V` vectors): the `N` pixels whose first taps are at `base`, the
+/// first of them pixel `p0`, the first `valid` of them stored, on vectors `T`.
+///
+/// # Safety
+/// `T`'s instructions are available, and the bounds of [`Kernel::run`] hold.
+#[inline(always)]
+#[allow(unsafe_code, clippy::too_many_arguments)]
+unsafe fn tile<T: Vector, const V: usize, const N: usize>(
+    k: &Kernel,
+    b: &Block,
+    x: &[f32],
+    base: &[usize; N],
+    p0: usize,
+    valid: usize,
+    m: usize,
+    store: &mut Store<'_>,
+) {
+    debug_assert_eq!(b.weights.len(), k.taps.len() * V);
+    let w = b.weights.as_ptr() as *const f32;
+    let steps = b.steps.as_ptr() as *const f32;
+    let xp = x.as_ptr();
+    {
         // SAFETY (every block below): `Kernel::run` checked that each tap of each pixel of
         // `bases` lies in `x` and each store in `y`; a block's weights are `depth × V` vectors
         // and its steps `kinds × V`, each aligned as a `Lanes`.
@@ -504,7 +569,6 @@ unsafe fn tiles<T: Vector, const V: usize, const N: usize>(
                     }
                 }
             }
-            let valid = N.min(end - p0);
             match store {
                 Store::ChannelLast { y, pos } => {
                     let yp = y.as_mut_ptr();
