@@ -7,6 +7,7 @@ use std::sync::Arc;
 use curb_data::preprocess::IMAGE_PIXELS;
 use curb_data::{GrayFrame, LeddarDistances, N_CHANNELS, Preprocess};
 use curb_fs::AtPath;
+use rayon::prelude::*;
 use tract_onnx::prelude::multithread::Executor;
 use tract_onnx::prelude::{
     DatumType, Framework, InferenceModelExt, RunOptions, TDim, TValue, Tensor as TractTensor,
@@ -112,6 +113,10 @@ pub struct OnnxModel {
     plan: Arc<TypedRunnableModel>,
     /// One state of `plan` per worker (at least one).
     states: Vec<TypedSimpleState>,
+    /// The threads that run the workers' shares when there are several, kept from run to run:
+    /// a thread made for one run would start from an empty allocator heap, and every
+    /// activation tensor of every run would cost fresh pages.
+    pool: Option<rayon::ThreadPool>,
     threads: usize,
 }
 
@@ -282,6 +287,15 @@ impl OnnxModel {
         let states = (0..opts.workers.max(1))
             .map(|_| plan.spawn().map_err(|e| onnx_err(path, e)))
             .collect::<Result<Vec<_>>>()?;
+        let pool = (states.len() > 1)
+            .then(|| {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(states.len())
+                    .thread_name(|i| format!("curb-infer-{i}"))
+                    .build()
+                    .map_err(|e| Error::Input(format!("{} worker threads: {e}", states.len())))
+            })
+            .transpose()?;
         Ok(OnnxModel {
             path: path.to_path_buf(),
             meta,
@@ -289,6 +303,7 @@ impl OnnxModel {
             fixed_batch: fixed,
             plan,
             states,
+            pool,
             threads,
         })
     }
@@ -358,26 +373,21 @@ impl OnnxModel {
             )?;
             return Ok(out);
         }
-        // Whole runs to each worker, as evenly as they go.
+        // Whole runs to each worker, as evenly as they go, each worker on a thread of its own.
         let per = runs.div_ceil(workers) * chunk;
-        let shares: Vec<Result<Vec<[f32; 2]>>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = self.states[..workers]
-                .iter_mut()
+        let Some(pool) = &self.pool else {
+            return Err(Error::Input(format!("{workers} workers without threads")));
+        };
+        let states = &mut self.states[..workers];
+        let shares: Vec<Result<Vec<[f32; 2]>>> = pool.install(|| {
+            states
+                .par_iter_mut()
+                .with_max_len(1)
                 .enumerate()
                 .map(|(w, state)| {
-                    let ctx = &ctx;
                     let range = (w * per).min(batch.n)..((w + 1) * per).min(batch.n);
-                    scope.spawn(move || {
-                        let mut out = Vec::with_capacity(range.len());
-                        run_share(ctx, state, batch, range, fixed, &mut out).map(|()| out)
-                    })
-                })
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| {
-                    h.join()
-                        .unwrap_or_else(|_| Err(Error::Input("a worker thread panicked".into())))
+                    let mut out = Vec::with_capacity(range.len());
+                    run_share(&ctx, state, batch, range, fixed, &mut out).map(|()| out)
                 })
                 .collect()
         });
