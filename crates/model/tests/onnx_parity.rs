@@ -160,6 +160,33 @@ fn check(branches: Branches, batchnorm: bool, seed: u64) -> R<f32> {
             "{branches} bn={batchnorm}: the frames plan differs from the batch-1 plan"
         );
     }
+    // curb-infer's convolution against tract's own on the same file: within 1e-5 (the bits
+    // on the machines measured).
+    let mut own = OnnxModel::load(
+        &path,
+        InferOptions {
+            tract_conv: true,
+            ..InferOptions::stream(1)
+        },
+    )?;
+    for batch in [&random, &real] {
+        let (a, b) = (own.run(batch)?, models[1].run(batch)?);
+        let d = max_diff(&a, &b);
+        let same = a
+            .iter()
+            .flatten()
+            .zip(b.iter().flatten())
+            .filter(|(x, y)| x.to_bits() == y.to_bits())
+            .count();
+        eprintln!(
+            "{branches} bn={batchnorm}: PlaneConv against tract's convolution: {same} of {} logits the same bits, max diff {d:e}",
+            2 * a.len()
+        );
+        assert!(
+            d <= 1e-5,
+            "{branches} bn={batchnorm}: PlaneConv against tract's convolution: {d:e}"
+        );
+    }
     assert!(
         worst <= TOL,
         "{branches} bn={batchnorm}: max |burn - tract| = {worst:e} > {TOL:e}"
