@@ -311,6 +311,54 @@ unsafe impl Vector for [f32; LANES] {
     }
 }
 
+/// The entry points of one instruction set's tiles, for vectors `$v` built with `$features`:
+/// `tiles` (every tile of a block) and `one` (a tile, out of line).
+macro_rules! entry_points {
+    ($v:ty, $features:literal, $safety:literal) => {
+        /// [`super::tile`] over every tile of `pixels`, on this instruction set's registers.
+        ///
+        /// # Safety
+        #[doc = $safety]
+        #[target_feature(enable = $features)]
+        pub(super) unsafe fn tiles<const V: usize, const N: usize>(
+            k: &Kernel,
+            b: &Block,
+            x: &[f32],
+            bases: &[usize],
+            pixels: std::ops::Range<usize>,
+            m: usize,
+            store: &mut Store<'_>,
+        ) {
+            super::for_tiles::<N>(bases, pixels, |base, p0, valid| {
+                // SAFETY: as for this function.
+                unsafe { one::<V, N>(k, b, x, base, p0, valid, m, store) }
+            });
+        }
+
+        /// One tile ([`super::tile`]), kept out of line so that the loop over tiles holds few
+        /// values: inlined, its induction variables spill, which costs a shallow convolution
+        /// (9 taps) more than the call.
+        ///
+        /// # Safety
+        /// As for [`tiles`].
+        #[target_feature(enable = $features)]
+        #[inline(never)]
+        #[allow(clippy::too_many_arguments)]
+        unsafe fn one<const V: usize, const N: usize>(
+            k: &Kernel,
+            b: &Block,
+            x: &[f32],
+            base: &[usize; N],
+            p0: usize,
+            valid: usize,
+            m: usize,
+            store: &mut Store<'_>,
+        ) {
+            unsafe { super::tile::<$v, V, N>(k, b, x, base, p0, valid, m, store) }
+        }
+    };
+}
+
 #[cfg(target_arch = "x86_64")]
 #[allow(unsafe_code)]
 mod avx2 {
@@ -359,47 +407,11 @@ mod avx2 {
 
     const _: () = assert!(LANES == 8);
 
-    /// [`super::tiles`] on AVX2 registers.
-    ///
-    /// # Safety
-    /// The CPU has AVX2 and FMA, and the bounds of [`Kernel::run`] hold.
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn tiles<const V: usize, const N: usize>(
-        k: &Kernel,
-        b: &Block,
-        x: &[f32],
-        bases: &[usize],
-        pixels: std::ops::Range<usize>,
-        m: usize,
-        store: &mut Store<'_>,
-    ) {
-        super::for_tiles::<N>(bases, pixels, |base, p0, valid| {
-            // SAFETY: as for this function.
-            unsafe { one::<V, N>(k, b, x, base, p0, valid, m, store) }
-        });
-    }
-
-    /// One tile ([`super::tile`]), kept out of line so that the loop over tiles holds few
-    /// values: inlined, its induction variables spill, which costs a shallow convolution
-    /// (9 taps) more than the call.
-    ///
-    /// # Safety
-    /// As for [`tiles`].
-    #[target_feature(enable = "avx2,fma")]
-    #[inline(never)]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn one<const V: usize, const N: usize>(
-        k: &Kernel,
-        b: &Block,
-        x: &[f32],
-        base: &[usize; N],
-        p0: usize,
-        valid: usize,
-        m: usize,
-        store: &mut Store<'_>,
-    ) {
-        unsafe { super::tile::<Ymm, V, N>(k, b, x, base, p0, valid, m, store) }
-    }
+    entry_points!(
+        Ymm,
+        "avx2,fma",
+        "The CPU has AVX2 and FMA, and the bounds of [`Kernel::run`] hold."
+    );
 }
 
 #[cfg(target_arch = "aarch64")]
@@ -456,47 +468,7 @@ mod neon {
 
     const _: () = assert!(LANES == 8);
 
-    /// [`super::tiles`] on NEON registers.
-    ///
-    /// # Safety
-    /// The bounds of [`Kernel::run`] hold.
-    #[target_feature(enable = "neon")]
-    pub(super) unsafe fn tiles<const V: usize, const N: usize>(
-        k: &Kernel,
-        b: &Block,
-        x: &[f32],
-        bases: &[usize],
-        pixels: std::ops::Range<usize>,
-        m: usize,
-        store: &mut Store<'_>,
-    ) {
-        super::for_tiles::<N>(bases, pixels, |base, p0, valid| {
-            // SAFETY: as for this function.
-            unsafe { one::<V, N>(k, b, x, base, p0, valid, m, store) }
-        });
-    }
-
-    /// One tile ([`super::tile`]), kept out of line so that the loop over tiles holds few
-    /// values: inlined, its induction variables spill, which costs a shallow convolution
-    /// (9 taps) more than the call.
-    ///
-    /// # Safety
-    /// As for [`tiles`].
-    #[target_feature(enable = "neon")]
-    #[inline(never)]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn one<const V: usize, const N: usize>(
-        k: &Kernel,
-        b: &Block,
-        x: &[f32],
-        base: &[usize; N],
-        p0: usize,
-        valid: usize,
-        m: usize,
-        store: &mut Store<'_>,
-    ) {
-        unsafe { super::tile::<Q2, V, N>(k, b, x, base, p0, valid, m, store) }
-    }
+    entry_points!(Q2, "neon", "The bounds of [`Kernel::run`] hold.");
 }
 
 /// Every tile of `N` pixels of `pixels`: `f(offsets of its pixels' first taps, its first
