@@ -13,7 +13,8 @@
 //! 5.4–6.0 G; a 3 × 4 tile (3 + 4 loads for 12) needs all 16 AVX2 registers and the compiler
 //! spills one (2.5 G). An odd vector count takes one block of 3 vectors × 3 pixels (13
 //! registers; in place it ran conv 24 → 36 about 20 % faster than a block of 1 vector × 8 or
-//! 10 pixels, whose pixel offsets crowd the general registers).
+//! 10 pixels, whose pixel offsets crowd the general registers). Each tile is one call, out of
+//! line, so that the loop over tiles keeps its few induction variables in registers.
 //!
 //! Every output is one chain of fused multiply-adds from zero in the weights' tap order, then
 //! the bias and the element-wise steps in order, each rounded once: the values tract's own
@@ -59,7 +60,8 @@ struct Block {
 /// Where a [`Kernel`] writes the outputs of one image.
 pub enum Store<'a> {
     /// Channel-last: pixel `p`'s channel `c` at `y[pos[p] + c]`, for every `c` below
-    /// [`Kernel::stride`] (the channels past `C_out` get zeros' images: bias and steps of 0).
+    /// [`Kernel::stride`] (the channels past `C_out` get zeros: their weights, bias and step
+    /// values are 0).
     ChannelLast {
         /// The image's output.
         y: &'a mut [f32],
