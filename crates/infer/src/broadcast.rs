@@ -75,6 +75,18 @@ pub enum Store<'a> {
     },
 }
 
+/// One block of channels of a [`Kernel`] over one image: what every tile of it reads, and
+/// where it stores.
+struct Pass<'a, 's> {
+    k: &'a Kernel,
+    b: &'a Block,
+    /// The image's input.
+    x: &'a [f32],
+    /// The image's pixels.
+    m: usize,
+    store: &'a mut Store<'s>,
+}
+
 /// A convolution's weights, bias and element-wise steps, laid out once for the tiles.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Kernel {
@@ -208,32 +220,36 @@ impl Kernel {
         for p0 in (0..m).step_by(CHUNK) {
             let pixels = p0..m.min(p0 + CHUNK);
             for b in &self.blocks {
+                let mut pass = Pass {
+                    k: self,
+                    b,
+                    x,
+                    m,
+                    store: &mut store,
+                };
+                let pixels = pixels.clone();
                 match b.v {
-                    1 => run_block::<1, 8>(self, b, x, bases, pixels.clone(), m, &mut store),
-                    3 => run_block::<3, 3>(self, b, x, bases, pixels.clone(), m, &mut store),
-                    _ => run_block::<2, 6>(self, b, x, bases, pixels.clone(), m, &mut store),
+                    1 => run_block::<1, 8>(&mut pass, bases, pixels),
+                    3 => run_block::<3, 3>(&mut pass, bases, pixels),
+                    _ => run_block::<2, 6>(&mut pass, bases, pixels),
                 }
             }
         }
     }
 }
 
-/// Block `b` (of `V` vectors) over `m` pixels, on this machine's vector unit.
+/// `pass`'s block (of `V` vectors) over `pixels`, on this machine's vector unit.
 fn run_block<const V: usize, const N: usize>(
-    k: &Kernel,
-    b: &Block,
-    x: &[f32],
+    pass: &mut Pass<'_, '_>,
     bases: &[usize],
     pixels: std::ops::Range<usize>,
-    m: usize,
-    store: &mut Store<'_>,
 ) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU has AVX2 and FMA; `Kernel::run` checked the bounds `tiles` relies on.
         #[allow(unsafe_code)]
         unsafe {
-            avx2::tiles::<V, N>(k, b, x, bases, pixels, m, store)
+            avx2::tiles::<V, N>(pass, bases, pixels)
         };
         return;
     }
@@ -242,7 +258,7 @@ fn run_block<const V: usize, const N: usize>(
         // SAFETY: NEON is part of every aarch64 target; `Kernel::run` checked the bounds.
         #[allow(unsafe_code)]
         unsafe {
-            neon::tiles::<V, N>(k, b, x, bases, pixels, m, store)
+            neon::tiles::<V, N>(pass, bases, pixels)
         };
         return;
     }
@@ -251,7 +267,7 @@ fn run_block<const V: usize, const N: usize>(
         // SAFETY: plain arrays; `Kernel::run` checked the bounds.
         #[allow(unsafe_code)]
         unsafe {
-            tile::<[f32; LANES], V, N>(k, b, x, base, p0, valid, m, store)
+            tile::<[f32; LANES], V, N>(pass, base, p0, valid)
         }
     });
 }
@@ -323,17 +339,13 @@ macro_rules! entry_points {
         #[doc = $safety]
         #[target_feature(enable = $features)]
         pub(super) unsafe fn tiles<const V: usize, const N: usize>(
-            k: &Kernel,
-            b: &Block,
-            x: &[f32],
+            pass: &mut Pass<'_, '_>,
             bases: &[usize],
             pixels: std::ops::Range<usize>,
-            m: usize,
-            store: &mut Store<'_>,
         ) {
             super::for_tiles::<N>(bases, pixels, |base, p0, valid| {
                 // SAFETY: as for this function.
-                unsafe { one::<V, N>(k, b, x, base, p0, valid, m, store) }
+                unsafe { one::<V, N>(pass, base, p0, valid) }
             });
         }
 
@@ -345,18 +357,13 @@ macro_rules! entry_points {
         /// As for [`tiles`].
         #[target_feature(enable = $features)]
         #[inline(never)]
-        #[allow(clippy::too_many_arguments)]
         unsafe fn one<const V: usize, const N: usize>(
-            k: &Kernel,
-            b: &Block,
-            x: &[f32],
+            pass: &mut Pass<'_, '_>,
             base: &[usize; N],
             p0: usize,
             valid: usize,
-            m: usize,
-            store: &mut Store<'_>,
         ) {
-            unsafe { super::tile::<$v, V, N>(k, b, x, base, p0, valid, m, store) }
+            unsafe { super::tile::<$v, V, N>(pass, base, p0, valid) }
         }
     };
 }
@@ -364,7 +371,7 @@ macro_rules! entry_points {
 #[cfg(target_arch = "x86_64")]
 #[allow(unsafe_code)]
 mod avx2 {
-    use super::{Block, Kernel, LANES, Store, Vector};
+    use super::{LANES, Pass, Vector};
     use std::arch::x86_64::*;
 
     /// One AVX2 register.
@@ -412,14 +419,14 @@ mod avx2 {
     entry_points!(
         Ymm,
         "avx2,fma",
-        "The CPU has AVX2 and FMA, and the bounds of [`Kernel::run`] hold."
+        "The CPU has AVX2 and FMA, and the bounds of [`super::Kernel::run`] hold."
     );
 }
 
 #[cfg(target_arch = "aarch64")]
 #[allow(unsafe_code)]
 mod neon {
-    use super::{Block, Kernel, LANES, Store, Vector};
+    use super::{LANES, Pass, Vector};
     use std::arch::aarch64::*;
 
     /// Two NEON registers.
@@ -470,7 +477,7 @@ mod neon {
 
     const _: () = assert!(LANES == 8);
 
-    entry_points!(Q2, "neon", "The bounds of [`Kernel::run`] hold.");
+    entry_points!(Q2, "neon", "The bounds of [`super::Kernel::run`] hold.");
 }
 
 /// Every tile of `N` pixels of `pixels`: `f(offsets of its pixels' first taps, its first
@@ -490,23 +497,21 @@ fn for_tiles<const N: usize>(
     }
 }
 
-/// One tile of block `b` (of `V` vectors): the `N` pixels whose first taps are at `base`, the
-/// first of them pixel `p0`, the first `valid` of them stored, on vectors `T`.
+/// One tile of `pass`'s block (of `V` vectors): the `N` pixels whose first taps are at `base`,
+/// the first of them pixel `p0`, the first `valid` of them stored, on vectors `T`.
 ///
 /// # Safety
 /// `T`'s instructions are available, and the bounds of [`Kernel::run`] hold.
 #[inline(always)]
-#[allow(unsafe_code, clippy::too_many_arguments)]
+#[allow(unsafe_code)]
 unsafe fn tile<T: Vector, const V: usize, const N: usize>(
-    k: &Kernel,
-    b: &Block,
-    x: &[f32],
+    pass: &mut Pass<'_, '_>,
     base: &[usize; N],
     p0: usize,
     valid: usize,
-    m: usize,
-    store: &mut Store<'_>,
 ) {
+    let (k, b, x, m) = (pass.k, pass.b, pass.x, pass.m);
+    let store = &mut *pass.store;
     debug_assert_eq!(b.weights.len(), k.taps.len() * V);
     let w = b.weights.as_ptr() as *const f32;
     let steps = b.steps.as_ptr() as *const f32;

@@ -833,7 +833,7 @@ mod tests {
     fn run(m: TypedModel, x: &Tensor) -> TractResult<Vec<f32>> {
         let plan = m.into_optimized()?.into_runnable()?;
         let y = plan.run(tvec!(x.clone().into_tvalue()))?;
-        Ok(y[0].try_as_plain_ram()?.as_slice::<f32>()?.to_vec())
+        values(&y[0])
     }
 
     /// Largest |PlaneConv − tract's own plan| over the case's output, and how many nodes were
@@ -1055,7 +1055,7 @@ mod tests {
             let plan = m.into_optimized()?.into_runnable()?;
             plan.run(tvec!(x.clone().into_tvalue()))?
                 .iter()
-                .map(|t| Ok(t.try_as_plain_ram()?.as_slice::<f32>()?.to_vec()))
+                .map(|t| values(t))
                 .collect()
         };
         let want = outputs(m.clone())?;
