@@ -79,6 +79,42 @@ fn simulate_detect_eval_round_trip() {
 }
 
 #[test]
+fn residential_streets_are_simulated_and_scored_as_their_own_family() {
+    let d = tempdir();
+    let mut args = vec![
+        "lidar",
+        "simulate",
+        "--out",
+        "res",
+        "--frames",
+        "2",
+        "--seed",
+        "5",
+        "--scene",
+        "residential",
+    ];
+    args.extend(SMALL);
+    let s = curbfuse_ok(d.path(), &args);
+    assert!(
+        s.contains("2 synthetic frames (0 urban, 0 highway, 2 residential)"),
+        "{s}"
+    );
+    let truth = read_json(&d.path().join("res/truth/000000.json"));
+    assert_eq!(truth["scene"], "residential");
+    curbfuse_ok(
+        d.path(),
+        &["lidar", "eval", "--data", "res", "--json", "e.json"],
+    );
+    let j = read_json(&d.path().join("e.json"));
+    assert_eq!(j["frames"], 2);
+    let f = j["by_scene"]["residential"]["igpr"]["f"]
+        .as_f64()
+        .unwrap_or(-1.0);
+    assert!((0.0..=1.0).contains(&f), "{j}");
+    assert!(j["by_scene"]["urban"].is_null(), "{j}");
+}
+
+#[test]
 fn bad_scans_exit_2_with_the_reason() {
     let d = tempdir();
     write(&d.path().join("t.bin"), [0u8; 16 * 2 + 3]);

@@ -1,15 +1,16 @@
 //! Tuning and timing tool: simulate N frames in memory and score iGPR and RANSAC per scene
 //! (synthetic numbers), with a miss / false-positive breakdown:
 //! `cargo run -p curb-lidar --example lidar_eval -- FRAMES [SEED] [--params FILE.toml]
-//! [--urban] [--plot] [--bench]`. `--params` takes the detection parameter file of
-//! `curbfuse lidar detect --params` (`curbfuse lidar params` prints the defaults); `--urban`
-//! urban frames only; `--plot` BEV PNGs in the system temp directory; `--bench` time detection
-//! only (wall and process CPU time; run with `RAYON_NUM_THREADS=1` for the one-core figure).
+//! [--urban|--residential] [--plot] [--bench]`. `--params` takes the detection parameter file
+//! of `curbfuse lidar detect --params` (`curbfuse lidar params` prints the defaults); `--urban`
+//! urban frames only (`--residential` residential ones); `--plot` BEV PNGs in the system temp
+//! directory; `--bench` time detection only (wall and process CPU time; run with
+//! `RAYON_NUM_THREADS=1` for the one-core figure).
 use std::time::Instant;
 
 use curb_lidar::eval::{self, Counts, EvalParams};
 use curb_lidar::pipeline::{self, DetectParams, Method};
-use curb_lidar::sim::{self, SceneKind, SceneMix, SensorModel, Truth};
+use curb_lidar::sim::{self, SceneMix, SensorModel, Truth};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let a: Vec<String> = std::env::args().skip(1).collect();
@@ -33,6 +34,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let mix = if flag("--urban") {
         SceneMix::Urban
+    } else if flag("--residential") {
+        SceneMix::Residential
     } else {
         SceneMix::Mixed
     };
@@ -187,11 +190,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 d.reliable_segments,
                 dt * 1e3
             );
-            let sc = if f.scene.kind == SceneKind::Urban {
-                "urban"
-            } else {
-                "highway"
-            };
+            let sc = f.scene.kind.name();
             tot.entry((sc, m.name())).or_default().add(&c);
             tot.entry(("all", m.name())).or_default().add(&c);
         }

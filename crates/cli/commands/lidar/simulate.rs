@@ -14,6 +14,7 @@ use crate::progress::Progress;
 enum SceneArg {
     Urban,
     Highway,
+    Residential,
     Mixed,
 }
 
@@ -29,7 +30,8 @@ pub(super) struct SimArgs {
     /// Base seed (same seed → same files).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Scene family; `mixed` alternates urban and highway.
+    /// Scene family; `mixed` alternates urban and highway (`residential`: urban streets with
+    /// driveways, a grass verge, garden walls and hedges).
     #[arg(long, value_enum, default_value_t = SceneArg::Mixed)]
     scene: SceneArg,
     /// Azimuth step, degrees: 0.18 (≈ HDL-64E at 10 Hz, ~120k points per scan), or that of
@@ -83,6 +85,7 @@ pub(super) fn simulate(a: SimArgs) -> anyhow::Result<()> {
     let mix = match a.scene {
         SceneArg::Urban => SceneMix::Urban,
         SceneArg::Highway => SceneMix::Highway,
+        SceneArg::Residential => SceneMix::Residential,
         SceneArg::Mixed => SceneMix::Mixed,
     };
     let mut prog = Progress::new("simulate", a.frames as u64);
@@ -91,12 +94,16 @@ pub(super) fn simulate(a: SimArgs) -> anyhow::Result<()> {
     })
     .map_err(lidar_err)?;
     let secs = prog.finish();
-    let urban = m.frames.iter().filter(|f| f.1 == SceneKind::Urban).count();
+    let count = |k: SceneKind| m.frames.iter().filter(|f| f.1 == k).count();
+    let kinds: Vec<String> = [SceneKind::Urban, SceneKind::Highway, SceneKind::Residential]
+        .into_iter()
+        .filter(|&k| count(k) > 0 || k != SceneKind::Residential)
+        .map(|k| format!("{} {}", count(k), k.name()))
+        .collect();
     outln!(
-        "wrote {} synthetic frames ({} urban, {} highway) to {} in {:.1} s (seed {})",
+        "wrote {} synthetic frames ({}) to {} in {:.1} s (seed {})",
         m.frames.len(),
-        urban,
-        m.frames.len() - urban,
+        kinds.join(", "),
         a.out.display(),
         secs,
         a.seed

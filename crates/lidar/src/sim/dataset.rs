@@ -19,6 +19,8 @@ pub enum SceneMix {
     Urban,
     /// Highway only.
     Highway,
+    /// Residential only.
+    Residential,
     /// Alternate urban and highway.
     Mixed,
 }
@@ -73,6 +75,7 @@ pub fn simulate_frame(seed: u64, i: usize, mix: SceneMix, sensor: &SensorModel) 
     let kind = match mix {
         SceneMix::Urban => SceneKind::Urban,
         SceneMix::Highway => SceneKind::Highway,
+        SceneMix::Residential => SceneKind::Residential,
         SceneMix::Mixed => {
             if i.is_multiple_of(2) {
                 SceneKind::Urban

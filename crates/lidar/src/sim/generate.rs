@@ -1,12 +1,13 @@
 //! Seeded random scenes: urban (curbs 0.05–0.20 m, straight, curved or an intersection, parked
-//! cars, pedestrians, poles, trees, bushes, buildings) and highway (wide road, 0.5–1.0 m
-//! barriers, traffic).
+//! cars, pedestrians, poles, trees, bushes, buildings), highway (wide road, 0.5–1.0 m
+//! barriers, traffic) and residential (an urban street with driveways and kerb ramps, a rough
+//! grass verge, garden walls and hedges, more parked cars).
 use std::f64::consts::{PI, TAU};
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::scene::{Scene, SceneKind, Shape, Strip, level};
+use super::scene::{Lowered, Scene, SceneKind, Shape, Strip, Verge, level};
 
 pub(crate) fn uni(rng: &mut ChaCha8Rng, a: f64, b: f64) -> f64 {
     rng.random_range(a..b)
@@ -14,7 +15,8 @@ pub(crate) fn uni(rng: &mut ChaCha8Rng, a: f64, b: f64) -> f64 {
 
 /// Draw a scene of `kind` from `rng`; the sensor is on the road at the origin, heading +x.
 pub fn random_scene(kind: SceneKind, rng: &mut ChaCha8Rng, mount_height_m: f64) -> Scene {
-    let urban = kind == SceneKind::Urban;
+    // A residential street is drawn as an urban one, then gains its own features.
+    let urban = kind != SceneKind::Highway;
     let w = if urban {
         uni(rng, 3.5, 7.0)
     } else {
@@ -118,10 +120,146 @@ pub fn random_scene(kind: SceneKind, rng: &mut ChaCha8Rng, mount_height_m: f64) 
         hills,
         offset_m: 0.0,
         objects: Vec::new(),
+        lowered: Vec::new(),
+        verge: None,
     };
     level(&mut sc, mount_height_m);
+    if kind == SceneKind::Residential {
+        lower_curbs(&mut sc, rng);
+        sc.verge = Some(draw_verge(rng));
+    }
     place_objects(&mut sc, rng);
+    if kind == SceneKind::Residential {
+        place_residential(&mut sc, rng);
+    }
     sc
+}
+
+/// Driveways and kerb ramps along every edge within 45 m: a lowered stretch 2.5–6 m long every
+/// 5–20 m of curb, its lip 0–4 cm above the road and its ramp 0.4–1.2 m deep (dropped kerbs:
+/// a lip of at most a few centimetres, so that wheels and walkers roll over it).
+fn lower_curbs(sc: &mut Scene, rng: &mut ChaCha8Rng) {
+    let ext = 45.0;
+    let mut lowered = Vec::new();
+    for (i, s) in sc.strips.iter().enumerate() {
+        for edge in s.edges(ext, 0.25) {
+            let inside: Vec<[f64; 2]> = edge
+                .into_iter()
+                .filter(|p| p[0].abs() <= ext && p[1].abs() <= ext)
+                .collect();
+            let mut next = uni(rng, 0.0, 15.0);
+            let mut walked = 0.0;
+            for w in inside.windows(2) {
+                walked += ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt();
+                if walked < next {
+                    continue;
+                }
+                let len = uni(rng, 2.5, 6.0);
+                let (side, t0) = s.along(w[1][0], w[1][1]);
+                lowered.push(Lowered {
+                    strip: i,
+                    side,
+                    from_m: t0,
+                    to_m: t0 + len,
+                    lip_m: uni(rng, 0.0, 0.04),
+                    ramp_m: uni(rng, 0.4, 1.2),
+                });
+                next = walked + len + uni(rng, 5.0, 20.0);
+            }
+        }
+    }
+    sc.lowered = lowered;
+}
+
+/// A grass verge 0.8–2.5 m wide from 0.2–0.4 m behind the curb (the curb stone), its mean level
+/// 3 cm below to 2 cm above the sidewalk, with bumps of 0.5–2 cm over 0.4–2 m (tufts, ruts).
+fn draw_verge(rng: &mut ChaCha8Rng) -> Verge {
+    let from_m = uni(rng, 0.2, 0.4);
+    let to_m = from_m + uni(rng, 0.8, 2.5);
+    let bumps = (0..3)
+        .map(|_| {
+            let lam = uni(rng, 0.4, 2.0);
+            let dir = uni(rng, 0.0, TAU);
+            [
+                uni(rng, 0.005, 0.02),
+                TAU / lam * dir.cos(),
+                TAU / lam * dir.sin(),
+                uni(rng, 0.0, TAU),
+            ]
+        })
+        .collect();
+    Verge {
+        from_m,
+        to_m,
+        offset_m: uni(rng, -0.03, 0.02),
+        bumps,
+    }
+}
+
+/// What a residential street adds to an urban one's objects: garden walls (0.3–1.2 m) and
+/// hedges (0.8–1.8 m, 0.6–1.0 m thick) in runs along the property line 2.5–5 m behind the curb,
+/// open at driveways, and 2–7 more cars parked along the curb.
+fn place_residential(sc: &mut Scene, rng: &mut ChaCha8Rng) {
+    let frames = edge_frames(sc, 45.0, 2.0);
+    let line = uni(rng, 2.5, 5.0);
+    let mut obj = Vec::new();
+    let mut run = 0usize;
+    let mut kind = (0.2, 0.8);
+    for &(p, t, n) in &frames {
+        if run == 0 {
+            // A new run of 3–10 pieces of 2 m, or a gap of 1–4.
+            let hedge = rng.random_bool(0.4);
+            kind = if hedge {
+                (uni(rng, 0.3, 0.5), uni(rng, 0.8, 1.8))
+            } else {
+                (0.12, uni(rng, 0.3, 1.2))
+            };
+            run = if rng.random_bool(0.7) {
+                rng.random_range(3..11)
+            } else {
+                0
+            };
+            if run == 0 {
+                continue;
+            }
+        }
+        run -= 1;
+        if sc.is_lowered(p[0], p[1]) {
+            continue;
+        }
+        let c = [p[0] + n[0] * (line + kind.0), p[1] + n[1] * (line + kind.0)];
+        if sc.road_dist(c[0], c[1]).0 < line - 0.5 {
+            continue;
+        }
+        let z = sc.ground(c[0], c[1]).0;
+        obj.push(Shape::Box {
+            c,
+            yaw: t[1].atan2(t[0]),
+            h: [1.0, kind.0],
+            z0: z - 0.3,
+            z1: z + kind.1,
+        });
+    }
+    let cars = edge_frames(sc, 45.0, 1.0);
+    if !cars.is_empty() {
+        for _ in 0..rng.random_range(2..8) {
+            let (p, t, n) = cars[rng.random_range(0..cars.len())];
+            let off = uni(rng, 1.0, 1.3);
+            let c = [p[0] - n[0] * off, p[1] - n[1] * off];
+            if c[0].abs() < 4.0 && c[1].abs() < 3.0 {
+                continue;
+            }
+            let z = sc.ground(c[0], c[1]).0;
+            obj.push(Shape::Box {
+                c,
+                yaw: t[1].atan2(t[0]),
+                h: [2.25, 0.9],
+                z0: z + 0.18,
+                z1: z + uni(rng, 1.4, 1.7),
+            });
+        }
+    }
+    sc.objects.extend(obj);
 }
 
 /// Positions along the strips' edges: (x, y, unit tangent, unit normal pointing off-road).
@@ -152,7 +290,7 @@ fn edge_frames(sc: &Scene, extent: f64, step: f64) -> Vec<([f64; 2], [f64; 2], [
 }
 
 fn place_objects(sc: &mut Scene, rng: &mut ChaCha8Rng) {
-    let urban = sc.kind == SceneKind::Urban;
+    let urban = sc.kind != SceneKind::Highway;
     let ext = 70.0;
     let mut obj = Vec::new();
     let g = |sc: &Scene, x: f64, y: f64| sc.ground(x, y).0;

@@ -69,7 +69,11 @@ fn visible_samples(
     ring: usize,
 ) -> Vec<[f64; 3]> {
     let mut vis = Vec::new();
-    let near_edge = |j: usize| (-0.05..=0.6).contains(&scene.road_dist(seen[j].2, seen[j].3).0);
+    // Near a curb: within 0.6 m behind the road edge, and not where the curb is lowered.
+    let near_edge = |j: usize| {
+        let (x, y) = (seen[j].2, seen[j].3);
+        (-0.05..=0.6).contains(&scene.road_dist(x, y).0) && !scene.is_lowered(x, y)
+    };
     let n = seen.len();
     for j in 1..n {
         let (a, b) = (&seen[j - 1], &seen[j]);
@@ -170,7 +174,7 @@ type RingScan = (Vec<Point>, Vec<HitKind>, Vec<[f64; 3]>);
 pub fn scan(scene: &Scene, sensor: &SensorModel, seed: u64) -> Frame {
     let bounds: Vec<([f64; 2], f64)> = scene.objects.iter().map(Shape::bound).collect();
     let slope = scene.slope_bound();
-    let step_max = scene.curb_height_m.max(0.0);
+    let step_max = scene.step_bound();
     let n_az = (360.0 / sensor.azimuth_step_deg).round().max(1.0) as usize;
     let noise = Normal::new(0.0, sensor.range_noise_m.max(1e-9)).ok();
     let rings: Vec<RingScan> = sensor

@@ -11,6 +11,9 @@ pub enum SceneKind {
     Urban,
     /// Wide, nearly planar road with barriers.
     Highway,
+    /// A residential street: curbs lowered at driveways and kerb ramps, a rough grass verge
+    /// behind the curb, garden walls and hedges, cars parked along the curb.
+    Residential,
 }
 
 impl SceneKind {
@@ -19,6 +22,7 @@ impl SceneKind {
         match self {
             SceneKind::Urban => "urban",
             SceneKind::Highway => "highway",
+            SceneKind::Residential => "residential",
         }
     }
 }
@@ -65,9 +69,30 @@ impl Strip {
         }
     }
 
+    /// Which edge of the strip (x, y) lies towards (+1 or −1, as [`Lowered::side`]) and how far
+    /// along it, metres: along a line's direction, or an arc's angle times its radius.
+    pub fn along(&self, x: f64, y: f64) -> (i8, f64) {
+        match *self {
+            Strip::Line { p, d, .. } => {
+                let cross = (x - p[0]) * d[1] - (y - p[1]) * d[0];
+                (
+                    if cross >= 0.0 { 1 } else { -1 },
+                    (x - p[0]) * d[0] + (y - p[1]) * d[1],
+                )
+            }
+            Strip::Arc { c, radius, .. } => {
+                let r = (x - c[0]).hypot(y - c[1]);
+                (
+                    if r >= radius { 1 } else { -1 },
+                    radius * (y - c[1]).atan2(x - c[0]),
+                )
+            }
+        }
+    }
+
     /// The two edges (offset ±half width), sampled every `step` metres within `extent` of the
     /// origin.
-    pub(crate) fn edges(&self, extent: f64, step: f64) -> [Vec<[f64; 2]>; 2] {
+    pub fn edges(&self, extent: f64, step: f64) -> [Vec<[f64; 2]>; 2] {
         match *self {
             Strip::Line { p, d, half_width } => {
                 let nrm = [-d[1], d[0]];
@@ -211,6 +236,55 @@ pub struct Polyline {
     pub height_m: f64,
 }
 
+/// A stretch of one strip edge where the curb is lowered (a driveway, a kerb ramp): a lip
+/// `lip_m` above the road at the edge, rising straight to the sidewalk's height over `ramp_m`
+/// behind it. It is no curb: the ground truth leaves it out.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Lowered {
+    /// Index of the strip in [`Scene::strips`].
+    pub strip: usize,
+    /// Which of its edges ([`Strip::along`]'s side: +1 or −1).
+    pub side: i8,
+    /// Start along the edge, metres ([`Strip::along`]'s coordinate).
+    pub from_m: f64,
+    /// End along the edge, metres.
+    pub to_m: f64,
+    /// Height of the lowered curb above the road, metres.
+    pub lip_m: f64,
+    /// Depth of the ramp behind the edge, metres.
+    pub ramp_m: f64,
+}
+
+/// A rough verge (grass, soil) behind the curb, from `from_m` to `to_m` off the road edge: its
+/// surface lies `offset_m` from the sidewalk's height, plus bumps.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Verge {
+    /// Start behind the road edge, metres.
+    pub from_m: f64,
+    /// End behind the road edge, metres.
+    pub to_m: f64,
+    /// Mean height relative to the sidewalk, metres.
+    pub offset_m: f64,
+    /// Bumps: (amplitude m, wave number x 1/m, wave number y 1/m, phase rad).
+    pub bumps: Vec<[f64; 4]>,
+}
+
+impl Verge {
+    /// Height of the verge relative to the sidewalk at (x, y), metres.
+    pub fn height(&self, x: f64, y: f64) -> f64 {
+        let mut z = self.offset_m;
+        for b in &self.bumps {
+            z += b[0] * (b[1] * x + b[2] * y + b[3]).sin();
+        }
+        z
+    }
+
+    /// The largest |height| the verge reaches, metres.
+    pub fn reach_m(&self) -> f64 {
+        self.offset_m.abs() + self.bumps.iter().map(|b| b[0].abs()).sum::<f64>()
+    }
+}
+
 /// A synthetic scene in the sensor frame (the sensor at the origin, 1.73 m above the road).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Scene {
@@ -234,6 +308,12 @@ pub struct Scene {
     pub offset_m: f64,
     /// Objects.
     pub objects: Vec<Shape>,
+    /// Lowered stretches of curb (residential scenes).
+    #[serde(default)]
+    pub lowered: Vec<Lowered>,
+    /// A verge behind the curb (residential scenes).
+    #[serde(default)]
+    pub verge: Option<Verge>,
 }
 
 /// What a ray hit.
@@ -250,15 +330,43 @@ pub enum HitKind {
 impl Scene {
     /// Signed distance to the road edge (negative on the road) and the centre-line distance
     /// relative to the half width of the nearest strip (0 at the centre, 1 at the edge).
-    pub(crate) fn road_dist(&self, x: f64, y: f64) -> (f64, f64) {
-        let mut best = (f64::INFINITY, 1.0);
-        for s in &self.strips {
+    pub fn road_dist(&self, x: f64, y: f64) -> (f64, f64) {
+        let (d, u, _) = self.nearest(x, y);
+        (d, u)
+    }
+
+    /// [`Scene::road_dist`] and the index of that nearest strip.
+    fn nearest(&self, x: f64, y: f64) -> (f64, f64, usize) {
+        let mut best = (f64::INFINITY, 1.0, 0);
+        for (i, s) in self.strips.iter().enumerate() {
             let (d, w) = s.dist(x, y);
             if d - w < best.0 {
-                best = (d - w, d / w);
+                best = (d - w, d / w, i);
             }
         }
         best
+    }
+
+    /// The lowered stretch of strip `strip`'s edge that (x, y) lies beside, if any.
+    fn lowered_on(&self, strip: usize, x: f64, y: f64) -> Option<&Lowered> {
+        if self.lowered.is_empty() {
+            return None;
+        }
+        let (side, t) = self.strips[strip].along(x, y);
+        self.lowered
+            .iter()
+            .find(|l| l.strip == strip && l.side == side && (l.from_m..=l.to_m).contains(&t))
+    }
+
+    /// Whether (x, y) lies beside a lowered stretch of the nearest road edge (no curb there).
+    pub fn is_lowered(&self, x: f64, y: f64) -> bool {
+        let (_, _, i) = self.nearest(x, y);
+        self.lowered_on(i, x, y).is_some()
+    }
+
+    /// The largest jump of the ground anywhere, metres: the curb, and the verge's reach.
+    pub(crate) fn step_bound(&self) -> f64 {
+        self.curb_height_m.max(0.0) + self.verge.as_ref().map_or(0.0, |v| 2.0 * v.reach_m())
     }
 
     /// Road height at the edge (no crown, no curb) at (x, y), metres.
@@ -272,13 +380,21 @@ impl Scene {
 
     /// Ground height at (x, y), metres (sensor frame), and whether it is road.
     pub fn ground(&self, x: f64, y: f64) -> (f64, bool) {
-        let (d, u) = self.road_dist(x, y);
+        let (d, u, i) = self.nearest(x, y);
         let z = self.smooth(x, y);
         if d < 0.0 {
-            (z + self.crown_m * (1.0 - u * u), true)
-        } else {
-            (z + self.curb_height_m, false)
+            return (z + self.crown_m * (1.0 - u * u), true);
         }
+        let mut h = self.curb_height_m;
+        if let Some(l) = self.lowered_on(i, x, y) {
+            h = l.lip_m + (h - l.lip_m) * (d / l.ramp_m.max(1e-3)).min(1.0);
+        }
+        if let Some(v) = &self.verge
+            && (v.from_m..v.to_m).contains(&d)
+        {
+            h += v.height(x, y);
+        }
+        (z + h, false)
     }
 
     pub(crate) fn slope_bound(&self) -> f64 {
@@ -289,11 +405,16 @@ impl Scene {
         let wmin = self.strips.iter().map(|s| match s {
             Strip::Line { half_width, .. } | Strip::Arc { half_width, .. } => *half_width,
         });
-        s + 2.0 * self.crown_m / wmin.fold(f64::INFINITY, f64::min).max(1.0)
+        let ramps = self
+            .lowered
+            .iter()
+            .map(|l| (self.curb_height_m - l.lip_m).abs() / l.ramp_m.max(1e-3))
+            .fold(0.0, f64::max);
+        s + 2.0 * self.crown_m / wmin.fold(f64::INFINITY, f64::min).max(1.0) + ramps
     }
 
     /// Ground-truth curb lines within `extent` metres (a box) of the sensor: the strip edges,
-    /// minus the parts inside another strip.
+    /// minus the parts inside another strip and the lowered stretches.
     pub fn truth(&self, extent: f64) -> Vec<Polyline> {
         let h = if self.kind == SceneKind::Highway {
             self.barrier_height_m
@@ -307,6 +428,7 @@ impl Scene {
                 for p in edge {
                     let inside = p[0].abs() > extent
                         || p[1].abs() > extent
+                        || self.lowered_on(i, p[0], p[1]).is_some()
                         || self.strips.iter().enumerate().any(|(j, o)| {
                             j != i && {
                                 let (d, w) = o.dist(p[0], p[1]);
@@ -369,6 +491,8 @@ pub fn flat_one_curb(curb_y: f64, curb_h: f64, mount_height_m: f64) -> Scene {
         hills: Vec::new(),
         offset_m: -mount_height_m,
         objects: Vec::new(),
+        lowered: Vec::new(),
+        verge: None,
     }
 }
 
