@@ -24,7 +24,7 @@ use crate::polar::{OUTSIDE, Partition, PolarGrid};
 /// | `init_range_m` | 20 | initial set: range at most this |
 /// | `seed_window` | 5 | segments each side bounding the initial-set seed |
 /// | `seed_envelope_m` | 0.04 | seed at most this above their lowest point at its range |
-/// | `seed_grade` | 0.03 | seed window (l_g) growth per metre beyond the contact range |
+/// | `seed_grade` | 0.08 | seed window (l_g) growth per metre beyond the contact range: the steepest road slope the profile takes |
 /// | `max_lift_m` | 0.03 | largest noise-bias correction (median residual) |
 /// | `min_points` | 4 | fewer sector points → undetermined |
 /// | `fill_min_neighbours` | 2 | reliable neighbours needed to fill a sector |
@@ -54,7 +54,9 @@ pub struct ProfileParams {
     pub seed_window: usize,
     /// The seed may be this far above that neighbourhood's lowest point, metres.
     pub seed_envelope_m: f64,
-    /// Seed window growth per metre beyond the contact range.
+    /// Seed window growth per metre beyond the contact range: a cambered or graded road falls
+    /// or rises this much per metre between the contact range and a segment's first return
+    /// (beyond the sensor's blind circle), as the running line's slope may (±8 %).
     pub seed_grade: f64,
     /// Largest noise-bias correction of a segment's profile, metres.
     pub max_lift_m: f64,
@@ -87,7 +89,7 @@ impl Default for ProfileParams {
             seed_window: 5,
             seed_envelope_m: 0.04,
             max_lift_m: 0.03,
-            seed_grade: 0.03,
+            seed_grade: 0.08,
             min_points: 4,
             fill_min_neighbours: 2,
             fill_max_segments: 30,
@@ -331,7 +333,8 @@ fn fit_segment(
     // ones a running least-squares line through the accepted points; growth stops at the first
     // point off the line (a curb, a car), so a raised sidewalk covering most of a sideways
     // segment cannot pull the set off the road.
-    // The contact point enters the running line as one soft point, which keeps the slope of a
+    // The contact point enters the running line as one soft point (when the seed lies within
+    // l_g of it; see below), which keeps the slope of a
     // line through two close points from running away; the slope stays within ±8 % (the sensor
     // frame is the vehicle's, which sits on the road).
     let rc = p.contact_range_m;
@@ -369,6 +372,13 @@ fn fit_segment(
         if ok {
             if accepted == 0 {
                 first_z = z[i];
+                // A seed beyond l_g of the contact height: that height is off here (a plane
+                // estimate under a cambered road), and as a soft point it would tilt the line
+                // toward itself and pass the physical check by construction. The line then
+                // follows the returns alone, and the check decides.
+                if (z[i] - z_cp).abs() > p.l_g_m {
+                    (sw, sx, sy, sxx, sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
+                }
             }
             init[i] = true;
             accepted += 1;
@@ -621,6 +631,57 @@ mod tests {
             (k - 0.02).abs() < 0.003 && (b + 1.7).abs() < 0.02,
             "{k} {b}"
         );
+    }
+
+    /// Returns along azimuth 0 from `r0` to 20 m, every 5 cm, at heights `z(r)` (a few
+    /// centimetres to either side, so every sector of the segment holds some).
+    fn ray_returns(r0: f64, z: impl Fn(f64) -> f64) -> Vec<Point> {
+        let n = ((20.0 - r0) / 0.05) as usize;
+        (0..n)
+            .flat_map(|k| {
+                let r = r0 + 0.05 * k as f64;
+                [-0.03, 0.03].map(|y| Point {
+                    x: r as f32,
+                    y: y as f32,
+                    z: z(r) as f32,
+                    intensity: 0.0,
+                    ring: 0,
+                })
+            })
+            .collect()
+    }
+
+    /// The profile of the segment holding azimuth 0 fitted to `points`, and whether it was
+    /// reliable.
+    fn profile_ahead(points: &[Point]) -> (RoadModel, usize) {
+        let p = ProfileParams::default();
+        let part = Partition::new(&p.grid, points);
+        let fit = default_fit(&p).unwrap();
+        let model = fit_road(points, &part, &p, &*fit, [0.0, 0.0]);
+        let seg = p.grid.segment_of(0.0);
+        (model, seg)
+    }
+
+    #[test]
+    fn a_road_first_seen_beyond_the_blind_circle_is_followed_down_its_camber() {
+        // Falling 7 % from the wheels (−1.73 m at the contact range), first seen at 4.3 m:
+        // 11 cm below the contact height, within the seed window that grows 8 % a metre.
+        let z = |r: f64| -1.73 - 0.07 * (r - 2.7);
+        let (m, seg) = profile_ahead(&ray_returns(4.3, z));
+        assert!(m.reliable[seg]);
+        for r in [4.5, 6.0, 8.0] {
+            let h = f64::from(m.height_at(seg, r as f32));
+            assert!((h - z(r)).abs() < 0.03, "{r} m: {h} against {}", z(r));
+        }
+    }
+
+    #[test]
+    fn a_surface_that_does_not_come_back_to_the_contact_height_is_not_the_road() {
+        // Level, 15 cm above the contact height (a sidewalk beside the vehicle, seen from
+        // 4.3 m): the seed window takes it, but the contact point does not pull the line down
+        // to itself, so the profile misses the contact height and the segment is unreliable.
+        let (m, seg) = profile_ahead(&ray_returns(4.3, |_| -1.58));
+        assert!(!m.reliable[seg]);
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! Reader conformance on the real recordings beside the checkout (`../shared/real/lidar`):
-//! every frame is read with its published point count and the ring count of its sensor. Skips
-//! with one line when the recordings are not there.
+//! every frame is read with its published point count and the ring count of its sensor, and the
+//! labelled SemanticKITTI frame is scored against its curb proxy. Skips with one line when the
+//! recordings are not there.
 #![allow(clippy::unwrap_used)]
 use std::path::{Path, PathBuf};
 
@@ -209,4 +210,22 @@ fn the_semantickitti_proxy_has_both_sides_and_its_driveways_are_left_out_of_the_
         t.samples,
         s.all.samples
     );
+}
+
+#[test]
+fn the_default_detector_finds_most_stepped_curbs_of_the_semantickitti_frame() {
+    let Some(d) = real_dir() else { return };
+    use curb_lidar::eval::{self, EvalParams};
+    use curb_lidar::pipeline::{self, DetectParams, Method, MountSpec, SensorChoice};
+    let refs = eval::read_reference(&d.join("semantickitti_000000_curb_proxy.csv")).unwrap();
+    let c = cloud::read_cloud(&d.join("semantickitti_000000.bin"), &LaserTable::hdl64e()).unwrap();
+    let p = SensorChoice::of(None, &c.points).params(&DetectParams::default());
+    let fit = curb_lidar::profile::default_fit(&p.profile).unwrap();
+    let (det, _) = pipeline::detect_scan(&c.points, Method::Igpr, &p, &*fit, &MountSpec::default());
+    let s = eval::score_reference(&det.curbs, &c.points, &refs, &EvalParams::default());
+    let t = s.stepped.unwrap();
+    // A floor under the README's figures (F 0.620, 0.725 over the stepped crossings), which
+    // the road profile's seeding and the chain test each move by several points.
+    assert!(s.all.f() > 0.6, "{:?}", s.all);
+    assert!(t.f() > 0.7 && t.recall() > 0.8, "{t:?}");
 }
