@@ -2,8 +2,9 @@
 //! (range, height) set; a Huber line anchored at the wheel contact point picks the initial
 //! training set; iGPR (fixed θ) fits the profile; the physical check |z_CP − z_mount| ≤ l_g at the
 //! contact range marks a segment reliable or undetermined; undetermined segments take the
-//! average height of reliable neighbours (search widened until enough are found); every point is
-//! then labelled road or obstacle by its height above the model.
+//! heights of their nearest reliable neighbours on each side, interpolated in azimuth (with
+//! reliable segments on one side only, the average of the nearest there); every point is then
+//! labelled road or obstacle by its height above the model.
 use rayon::prelude::*;
 
 use crate::cloud::Point;
@@ -27,7 +28,7 @@ use crate::polar::{OUTSIDE, Partition, PolarGrid};
 /// | `seed_grade` | 0.08 | seed window (l_g) growth per metre beyond the contact range: the steepest road slope the profile takes |
 /// | `max_lift_m` | 0.03 | largest noise-bias correction (median residual) |
 /// | `min_points` | 4 | fewer sector points → undetermined |
-/// | `fill_min_neighbours` | 2 | reliable neighbours needed to fill a sector |
+/// | `fill_min_neighbours` | 2 | reliable neighbours averaged to fill a sector when they all lie on one side |
 /// | `fill_max_segments` | 30 | widest neighbour search, segments each side |
 /// | `obstacle_height_m` | 0.035 | above the road by more → obstacle |
 /// | `floor_margin_m` | 1.0 | points this far below the mount height … |
@@ -62,7 +63,8 @@ pub struct ProfileParams {
     pub max_lift_m: f64,
     /// Minimum non-empty sectors for a segment fit.
     pub min_points: usize,
-    /// Reliable neighbours needed to fill an undetermined sector.
+    /// Reliable neighbours averaged to fill an undetermined sector when no reliable segment lies
+    /// within `fill_max_segments` on its other side.
     pub fill_min_neighbours: usize,
     /// Widest neighbour search, segments on each side.
     pub fill_max_segments: usize,
@@ -509,12 +511,27 @@ pub fn fit_road(
         }
     }
     let mut donors = Vec::new();
+    let reach = p.fill_max_segments.min(na / 2);
     for s in (0..na).filter(|&s| !reliable[s]) {
         let flat = z_cp[s] as f32;
-        // The reliable neighbours, nearest first, until enough are found (the same for every
-        // radial bin).
+        // The road varies smoothly with azimuth (cross slope, crown): between the nearest
+        // reliable segment on each side, linearly in azimuth. Averaging the nearest two when
+        // both lie on one side would carry that side's height across (a crowned road falls
+        // either way from the vehicle).
+        let after = (1..=reach).find(|&d| reliable[(s + d) % na]);
+        let before = (1..=reach).find(|&d| reliable[(s + na - d) % na]);
+        if let (Some(a), Some(b)) = (after, before) {
+            let (ta, tb) = ((s + a) % na, (s + na - b) % na);
+            let wa = b as f32 / (a + b) as f32;
+            for n in 0..nr {
+                height[s * nr + n] = wa * height[ta * nr + n] + (1.0 - wa) * height[tb * nr + n];
+            }
+            continue;
+        }
+        // Reliable segments on one side only: the nearest, until enough are found (the same
+        // for every radial bin).
         donors.clear();
-        for d in 1..=p.fill_max_segments.min(na / 2) {
+        for d in 1..=reach {
             for t in [(s + d) % na, (s + na - d) % na] {
                 if reliable[t] {
                     donors.push(t);
@@ -636,19 +653,56 @@ mod tests {
     /// Returns along azimuth 0 from `r0` to 20 m, every 5 cm, at heights `z(r)` (a few
     /// centimetres to either side, so every sector of the segment holds some).
     fn ray_returns(r0: f64, z: impl Fn(f64) -> f64) -> Vec<Point> {
+        ray_returns_at(0.0, r0, z)
+    }
+
+    /// [`ray_returns`] along azimuth `az` (radians).
+    fn ray_returns_at(az: f64, r0: f64, z: impl Fn(f64) -> f64) -> Vec<Point> {
         let n = ((20.0 - r0) / 0.05) as usize;
+        let (sa, ca) = az.sin_cos();
         (0..n)
             .flat_map(|k| {
                 let r = r0 + 0.05 * k as f64;
-                [-0.03, 0.03].map(|y| Point {
-                    x: r as f32,
-                    y: y as f32,
+                [-0.03, 0.03].map(|t| Point {
+                    x: (r * ca - t * sa) as f32,
+                    y: (r * sa + t * ca) as f32,
                     z: z(r) as f32,
                     intensity: 0.0,
                     ring: 0,
                 })
             })
             .collect()
+    }
+
+    #[test]
+    fn a_segment_without_a_profile_takes_its_neighbours_interpolated_in_azimuth() {
+        // Reliable roads 2 segments after and 8 segments before an empty one, 10 cm apart (a
+        // crowned road falling away on one side; farther apart than the seed windows, so each
+        // seeds on its own): 4/5 of the way to the nearer one.
+        let p = ProfileParams::default();
+        let step = std::f64::consts::TAU / p.grid.azimuth_bins as f64;
+        let seg = p.grid.segment_of(0.0);
+        let centre = |s: usize| -std::f64::consts::PI + (s as f64 + 0.5) * step;
+        let mut points = ray_returns_at(centre(seg + 2), 4.0, |_| -1.68);
+        points.extend(ray_returns_at(centre(seg - 8), 4.0, |_| -1.78));
+        let part = Partition::new(&p.grid, &points);
+        let fit = default_fit(&p).unwrap();
+        let m = fit_road(&points, &part, &p, &*fit, [0.0, 0.0]);
+        assert!(m.reliable[seg + 2] && m.reliable[seg - 8] && !m.reliable[seg]);
+        for r in [5.0, 10.0, 15.0] {
+            let (a, b) = (m.height_at(seg + 2, r), m.height_at(seg - 8, r));
+            let h = m.height_at(seg, r);
+            let want = 0.8 * a + 0.2 * b;
+            // (The donors are lifted by their median residual after the fill, here under 1 mm.)
+            assert!(
+                (h - want).abs() < 1e-3,
+                "{r} m: {h} against {want} ({a}, {b})"
+            );
+            assert!(
+                (a + 1.68).abs() < 0.01 && (b + 1.78).abs() < 0.01,
+                "{a} {b}"
+            );
+        }
     }
 
     /// The profile of the segment holding azimuth 0 fitted to `points`, and whether it was
