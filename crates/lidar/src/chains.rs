@@ -1,6 +1,7 @@
 //! Curb chains: a curb is a line that crosses ring after ring, so candidates are linked to their
 //! neighbours on nearby rings, and the chains that cross too few rings are dropped (the foot of
-//! a bush, a kerb stone of a flower bed, a bump on the road: a few points on one or two rings).
+//! a bush, a kerb stone of a flower bed, a bump on the road: a few points on one or two rings),
+//! as are the short ones that are not straight (the border of a terrain patch).
 use crate::candidates::CurbPoint;
 
 /// Chain parameters.
@@ -9,7 +10,9 @@ use crate::candidates::CurbPoint;
 /// |---|---|---|
 /// | `min_rings` | 3 | a chain must cross at least this many rings (0 = no chain test) |
 /// | `min_points` | 4 | … and hold at least this many candidates |
-/// | `min_length_m` | 5.0 | … and reach at least this far (the diagonal of its extent), metres |
+/// | `min_length_m` | 5.0 | … and reach at least this far (the diagonal of its extent), metres … |
+/// | `straight_length_m` | 2.0 | … or at least this far when it is straight: |
+/// | `straight_width_m` | 0.05 | … its candidates within this (root mean square) of their line, metres (0 = no straight rule) |
 /// | `link_m` | 1.0 | two candidates link within this horizontal distance … |
 /// | `link_per_m` | 0.05 | … plus this fraction of the nearer one's range (rings part with range) … |
 /// | `link_per_range_gap` | 1.0 | … plus this times the difference of their ranges (a curb crossing the rings at a slant), or when one lies behind the other within `link_m` across the ray |
@@ -21,8 +24,14 @@ pub struct ChainParams {
     pub min_rings: usize,
     /// Candidates a chain must hold.
     pub min_points: usize,
-    /// Horizontal extent a chain must reach (the diagonal of its bounding box), metres.
+    /// Horizontal extent a chain must reach (the diagonal of its bounding box), metres …
     pub min_length_m: f64,
+    /// … or, when it is straight, this extent, metres (a piece of curb between two driveways) …
+    pub straight_length_m: f64,
+    /// … straight meaning its candidates lie within this root-mean-square distance of their
+    /// principal line, metres (the border of a bush or a terrain patch zigzags); 0 = no
+    /// straight rule.
+    pub straight_width_m: f64,
     /// Link distance, metres …
     pub link_m: f64,
     /// … plus this fraction of the nearer candidate's range …
@@ -39,6 +48,8 @@ impl Default for ChainParams {
             min_rings: 3,
             min_points: 4,
             min_length_m: 5.0,
+            straight_length_m: 2.0,
+            straight_width_m: 0.05,
             link_m: 1.0,
             link_per_m: 0.05,
             link_per_range_gap: 1.0,
@@ -48,7 +59,8 @@ impl Default for ChainParams {
 }
 
 /// Keep the candidates whose chain crosses at least `min_rings` rings, holds at least
-/// `min_points` of them and reaches `min_length_m`; the order of `curbs` is kept.
+/// `min_points` of them and reaches `min_length_m` (or `straight_length_m` when it is straight
+/// within `straight_width_m`); the order of `curbs` is kept.
 pub fn keep_chains(curbs: &[CurbPoint], p: &ChainParams) -> Vec<CurbPoint> {
     if p.min_rings == 0 || curbs.is_empty() {
         return curbs.to_vec();
@@ -102,6 +114,21 @@ pub fn keep_chains(curbs: &[CurbPoint], p: &ChainParams) -> Vec<CurbPoint> {
         rings: Vec<u16>,
         lo: [f32; 2],
         hi: [f32; 2],
+        /// Sums of x, y, x², y², xy (metres), for the spread across the principal line.
+        sums: [f64; 5],
+    }
+    impl Chain {
+        /// Root-mean-square distance of the candidates from their principal line, metres:
+        /// the square root of the smaller eigenvalue of their 2 × 2 covariance.
+        fn width(&self) -> f64 {
+            let n = self.count as f64;
+            let [sx, sy, sxx, syy, sxy] = self.sums;
+            let (mx, my) = (sx / n, sy / n);
+            let (cxx, cyy, cxy) = (sxx / n - mx * mx, syy / n - my * my, sxy / n - mx * my);
+            let half = (cxx + cyy) / 2.0;
+            let small = half - (half * half - (cxx * cyy - cxy * cxy)).max(0.0).sqrt();
+            small.max(0.0).sqrt()
+        }
     }
     let mut members: std::collections::HashMap<usize, Chain> = Default::default();
     for (i, &r) in roots.iter().enumerate() {
@@ -113,6 +140,10 @@ pub fn keep_chains(curbs: &[CurbPoint], p: &ChainParams) -> Vec<CurbPoint> {
         });
         e.count += 1;
         e.rings.push(c.ring);
+        let (x, y) = (f64::from(c.x), f64::from(c.y));
+        for (s, v) in e.sums.iter_mut().zip([x, y, x * x, y * y, x * y]) {
+            *s += v;
+        }
         e.lo = [e.lo[0].min(c.x), e.lo[1].min(c.y)];
         e.hi = [e.hi[0].max(c.x), e.hi[1].max(c.y)];
     }
@@ -122,8 +153,11 @@ pub fn keep_chains(curbs: &[CurbPoint], p: &ChainParams) -> Vec<CurbPoint> {
             c.rings.sort_unstable();
             c.rings.dedup();
             let length = f64::from(c.hi[0] - c.lo[0]).hypot(f64::from(c.hi[1] - c.lo[1]));
-            (c.count >= p.min_points && c.rings.len() >= p.min_rings && length >= p.min_length_m)
-                .then_some(r)
+            let reaches = length >= p.min_length_m
+                || (p.straight_width_m > 0.0
+                    && length >= p.straight_length_m
+                    && c.width() <= p.straight_width_m);
+            (c.count >= p.min_points && c.rings.len() >= p.min_rings && reaches).then_some(r)
         })
         .collect();
     curbs
@@ -196,10 +230,37 @@ mod tests {
         // A chain shorter than `min_length_m` goes: the first curb reaches 10.8 m, this one 13.5.
         let long = ChainParams {
             min_length_m: 12.0,
+            straight_width_m: 0.0,
             ..p
         };
         assert_eq!(keep_chains(&slant, &long), slant);
         assert!(keep_chains(&curbs, &long).is_empty());
         assert!(keep_chains(&[], &p).is_empty());
+    }
+
+    #[test]
+    fn a_short_chain_stays_when_it_is_straight() {
+        // 3.2 m of curb between two driveways, 5 m to the left, on rings 20..28: shorter than
+        // the 5 m a chain must reach, but straight.
+        let straight: Vec<CurbPoint> = (0..9)
+            .map(|k| cp(8.0 + 0.4 * k as f32, 5.0, 20 + k as u16))
+            .collect();
+        let p = ChainParams::default();
+        assert_eq!(keep_chains(&straight, &p), straight);
+        // The border of a bush over the same span zigzags by 20 cm: it goes.
+        let zigzag: Vec<CurbPoint> = straight
+            .iter()
+            .enumerate()
+            .map(|(k, c)| cp(c.x, c.y + if k % 2 == 0 { 0.2 } else { -0.2 }, c.ring))
+            .collect();
+        assert!(keep_chains(&zigzag, &p).is_empty());
+        // Nor does a straight chain shorter than `straight_length_m`.
+        assert!(keep_chains(&straight[..4], &p).is_empty());
+        // Without the straight rule the straight chain goes too.
+        let strict = ChainParams {
+            straight_width_m: 0.0,
+            ..p
+        };
+        assert!(keep_chains(&straight, &strict).is_empty());
     }
 }

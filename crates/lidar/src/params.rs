@@ -146,5 +146,7 @@ mod tests {
             "[chains]\nmin_rings = 3\nlink_per_range_gap = -1.0\n",
         );
         assert_eq!(e, "c.toml:3: key `chains.link_per_range_gap`: must be ≥ 0");
+        let e = err("w.toml", "[chains]\nstraight_width_m = -0.1\n");
+        assert_eq!(e, "w.toml:2: key `chains.straight_width_m`: must be ≥ 0");
     }
 }

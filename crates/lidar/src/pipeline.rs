@@ -111,8 +111,14 @@ impl DetectParams {
         if !(ch.link_m > 0.0 && ch.link_m.is_finite()) {
             return bad("chains.link_m", "must be > 0");
         }
-        if !(ch.min_length_m >= 0.0 && ch.min_length_m.is_finite()) {
-            return bad("chains.min_length_m", "must be ≥ 0");
+        for (name, v) in [
+            ("chains.min_length_m", ch.min_length_m),
+            ("chains.straight_length_m", ch.straight_length_m),
+            ("chains.straight_width_m", ch.straight_width_m),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return bad(name, "must be ≥ 0");
+            }
         }
         for (name, v) in [
             ("chains.link_per_m", ch.link_per_m),
