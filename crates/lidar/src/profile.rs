@@ -336,9 +336,9 @@ fn fit_segment(
     // point off the line (a curb, a car), so a raised sidewalk covering most of a sideways
     // segment cannot pull the set off the road.
     // The contact point enters the running line as one soft point (when the seed lies within
-    // l_g of it; see below), which keeps the slope of a
-    // line through two close points from running away; the slope stays within ±8 % (the sensor
-    // frame is the vehicle's, which sits on the road).
+    // l_g of it; see below), which keeps the slope of a line through two close points from
+    // running away; the slope stays within ±8 % (the sensor frame is the vehicle's, which sits
+    // on the road).
     let rc = p.contact_range_m;
     let (mut sw, mut sx, mut sy, mut sxx, mut sxy) = (1.0, rc, z_cp, rc * rc, rc * z_cp);
     let line_of = |sw: f64, sx: f64, sy: f64, sxx: f64, sxy: f64| {

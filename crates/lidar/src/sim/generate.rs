@@ -207,7 +207,7 @@ fn place_residential(sc: &mut Scene, rng: &mut ChaCha8Rng) {
     let mut kind = (0.2, 0.8);
     for &(p, t, n) in &frames {
         if run == 0 {
-            // A new run of 3–10 pieces of 2 m, or a gap of 1–4.
+            // A new run of 3–10 pieces of 2 m, or (3 times in 10) a gap of one piece.
             let hedge = rng.random_bool(0.4);
             kind = if hedge {
                 (uni(rng, 0.3, 0.5), uni(rng, 0.8, 1.8))

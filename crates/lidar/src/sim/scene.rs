@@ -256,7 +256,8 @@ pub struct Lowered {
 }
 
 /// A rough verge (grass, soil) behind the curb, from `from_m` to `to_m` off the road edge: its
-/// surface lies `offset_m` from the sidewalk's height, plus bumps.
+/// surface lies `offset_m` from the sidewalk's height, plus bumps. Lowered stretches are paved
+/// across it (driveways).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Verge {
     /// Start behind the road edge, metres.
@@ -385,10 +386,15 @@ impl Scene {
         if d < 0.0 {
             return (z + self.crown_m * (1.0 - u * u), true);
         }
-        let mut h = self.curb_height_m;
+        // A lowered stretch is paved across the verge (a driveway), so no verge there.
         if let Some(l) = self.lowered_on(i, x, y) {
-            h = l.lip_m + (h - l.lip_m) * (d / l.ramp_m.max(1e-3)).min(1.0);
+            let h = self.curb_height_m;
+            return (
+                z + l.lip_m + (h - l.lip_m) * (d / l.ramp_m.max(1e-3)).min(1.0),
+                false,
+            );
         }
+        let mut h = self.curb_height_m;
         if let Some(v) = &self.verge
             && (v.from_m..v.to_m).contains(&d)
         {
