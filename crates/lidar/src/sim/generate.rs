@@ -243,23 +243,35 @@ fn place_residential(sc: &mut Scene, rng: &mut ChaCha8Rng) {
     let cars = edge_frames(sc, 45.0, 1.0);
     if !cars.is_empty() {
         for _ in 0..rng.random_range(2..8) {
-            let (p, t, n) = cars[rng.random_range(0..cars.len())];
+            let frame = cars[rng.random_range(0..cars.len())];
             let off = uni(rng, 1.0, 1.3);
-            let c = [p[0] - n[0] * off, p[1] - n[1] * off];
-            if c[0].abs() < 4.0 && c[1].abs() < 3.0 {
-                continue;
-            }
-            let z = sc.ground(c[0], c[1]).0;
-            obj.push(Shape::Box {
-                c,
-                yaw: t[1].atan2(t[0]),
-                h: [2.25, 0.9],
-                z0: z + 0.18,
-                z1: z + uni(rng, 1.4, 1.7),
-            });
+            obj.extend(parked_car(sc, frame, off, rng));
         }
     }
     sc.objects.extend(obj);
+}
+
+/// A car parked on the road `off` metres from the edge at `frame` (a point on the edge, its
+/// tangent and its off-road normal), 4.5 × 1.8 m and 1.4–1.7 m high; none where it would stand
+/// on the vehicle.
+fn parked_car(
+    sc: &Scene,
+    (p, t, n): ([f64; 2], [f64; 2], [f64; 2]),
+    off: f64,
+    rng: &mut ChaCha8Rng,
+) -> Option<Shape> {
+    let c = [p[0] - n[0] * off, p[1] - n[1] * off];
+    if c[0].abs() < 4.0 && c[1].abs() < 3.0 {
+        return None;
+    }
+    let z = sc.ground(c[0], c[1]).0;
+    Some(Shape::Box {
+        c,
+        yaw: t[1].atan2(t[0]),
+        h: [2.25, 0.9],
+        z0: z + 0.18,
+        z1: z + uni(rng, 1.4, 1.7),
+    })
 }
 
 /// Positions along the strips' edges: (x, y, unit tangent, unit normal pointing off-road).
@@ -341,20 +353,8 @@ fn place_objects(sc: &mut Scene, rng: &mut ChaCha8Rng) {
         if !frames.is_empty() {
             // Parked cars on the road beside the curb.
             for _ in 0..rng.random_range(1..5) {
-                let (p, t, n) = pick(rng);
-                let off = 1.1;
-                let c = [p[0] - n[0] * off, p[1] - n[1] * off];
-                if c[0].abs() < 4.0 && c[1].abs() < 3.0 {
-                    continue;
-                }
-                let z = g(sc, c[0], c[1]);
-                obj.push(Shape::Box {
-                    c,
-                    yaw: t[1].atan2(t[0]),
-                    h: [2.25, 0.9],
-                    z0: z + 0.18,
-                    z1: z + uni(rng, 1.4, 1.7),
-                });
+                let frame = pick(rng);
+                obj.extend(parked_car(sc, frame, 1.1, rng));
             }
             // Poles and trees on the sidewalk, bushes behind them.
             for _ in 0..rng.random_range(3..9) {
