@@ -30,7 +30,7 @@ use crate::polar::{OUTSIDE, Partition, PolarGrid, floor_i32};
 /// | `free_min_height_m` | 0.0 | blocking obstacles at least this high (0.3 keeps curbs seen across a corner sidewalk, at a precision cost) |
 /// | `free_max_height_m` | 2.0 | obstacles higher than this (canopies) do not block |
 /// | `tall_height_m` | 1.2 | drop a boundary beside a point this high (cars, people, poles, walls; 0 = off) |
-/// | `tall_radius_m` | 0.5 | … within one cell of this size |
+/// | `tall_radius_m` | 0.75 | … within this horizontal distance, metres |
 /// | `ring_step_m` | 0.05 | ring step: the raised side at least this above the road side (0 = off) |
 /// | `ring_step_points` | 3 | … points on each side, whose median heights are compared |
 /// | `ring_step_face_points` | 4 | … at most this many points (on the curb face) between the sides |
@@ -64,7 +64,7 @@ pub struct CandidateParams {
     /// A boundary with a point higher than this above the road next to it is dropped, metres
     /// (0 = off) …
     pub tall_height_m: f64,
-    /// … within one cell of this size around it, metres.
+    /// … within this horizontal distance of it, metres.
     pub tall_radius_m: f64,
     /// Ring step: the median height of the raised side above that of the road side, at least,
     /// metres (0 = no ring-step test).
@@ -94,7 +94,7 @@ impl Default for CandidateParams {
             free_min_height_m: 0.0,
             free_max_height_m: 2.0,
             tall_height_m: 1.2,
-            tall_radius_m: 0.5,
+            tall_radius_m: 0.75,
             ring_step_m: 0.05,
             ring_step_points: 3,
             ring_step_face_points: 4,
@@ -164,13 +164,17 @@ pub fn free_range(
         .collect()
 }
 
-/// Cells (of `tall_radius_m`) holding a point higher above the road than `tall_height_m`: a
-/// boundary under such a point is the foot of a car, pedestrian, pole, tree or wall seen by
-/// the rings above, not a curb (barriers stay below that height).
+/// The points higher above the road than `tall_height_m`, binned in square cells of
+/// `tall_radius_m`, to find whether one lies within `tall_radius_m` of a boundary: a boundary
+/// under such a point is the foot of a car, pedestrian, pole, tree or wall seen by the rings
+/// above, not a curb (barriers stay below that height).
 struct TallMap {
     cell: f32,
     half: i32,
-    occ: Vec<bool>,
+    /// Per cell, the range of `xy` holding its tall points (`start[k]..start[k + 1]`).
+    start: Vec<u32>,
+    /// Tall points' horizontal positions, metres, by cell.
+    xy: Vec<[f32; 2]>,
 }
 
 impl TallMap {
@@ -178,44 +182,64 @@ impl TallMap {
         let cell = p.tall_radius_m.max(0.05) as f32;
         let half = (80.0 / cell).ceil() as i32;
         let side = (2 * half + 1) as usize;
-        let mut occ = vec![
-            false;
-            if p.tall_height_m > 0.0 {
-                side * side
-            } else {
-                0
-            }
-        ];
-        if !occ.is_empty() {
-            for (q, &h) in points.iter().zip(height) {
-                if h as f64 > p.tall_height_m
-                    && let Some(k) = Self::idx(cell, half, q.x, q.y)
-                {
-                    occ[k] = true;
-                }
-            }
+        let mut map = TallMap {
+            cell,
+            half,
+            start: Vec::new(),
+            xy: Vec::new(),
+        };
+        if p.tall_height_m <= 0.0 {
+            return map;
         }
-        TallMap { cell, half, occ }
+        let tall: Vec<(usize, [f32; 2])> = points
+            .iter()
+            .zip(height)
+            .filter(|(_, h)| f64::from(**h) > p.tall_height_m)
+            .filter_map(|(q, _)| map.idx(q.x, q.y).map(|k| (k, [q.x, q.y])))
+            .collect();
+        // Counting sort by cell.
+        let mut start = vec![0u32; side * side + 1];
+        for &(k, _) in &tall {
+            start[k + 1] += 1;
+        }
+        for k in 0..side * side {
+            start[k + 1] += start[k];
+        }
+        let mut next = start.clone();
+        let mut xy = vec![[0.0f32; 2]; tall.len()];
+        for (k, v) in tall {
+            xy[next[k] as usize] = v;
+            next[k] += 1;
+        }
+        map.start = start;
+        map.xy = xy;
+        map
     }
 
-    fn idx(cell: f32, half: i32, x: f32, y: f32) -> Option<usize> {
-        let (i, j) = (floor_i32(x / cell), floor_i32(y / cell));
-        if i.abs() > half || j.abs() > half {
+    fn idx(&self, x: f32, y: f32) -> Option<usize> {
+        let (i, j) = (floor_i32(x / self.cell), floor_i32(y / self.cell));
+        if i.abs() > self.half || j.abs() > self.half {
             return None;
         }
-        let side = 2 * half + 1;
-        Some(((i + half) * side + (j + half)) as usize)
+        let side = 2 * self.half + 1;
+        Some(((i + self.half) * side + (j + self.half)) as usize)
     }
 
+    /// Whether a tall point lies within `tall_radius_m` of (x, y) (horizontally).
     fn near(&self, x: f32, y: f32) -> bool {
-        if self.occ.is_empty() {
+        if self.xy.is_empty() {
             return false;
         }
+        let r2 = f64::from(self.cell).powi(2);
         for dx in [-1.0, 0.0, 1.0] {
             for dy in [-1.0, 0.0, 1.0] {
-                if let Some(k) =
-                    Self::idx(self.cell, self.half, x + dx * self.cell, y + dy * self.cell)
-                    && self.occ[k]
+                let Some(k) = self.idx(x + dx * self.cell, y + dy * self.cell) else {
+                    continue;
+                };
+                let cell = &self.xy[self.start[k] as usize..self.start[k + 1] as usize];
+                if cell
+                    .iter()
+                    .any(|&[tx, ty]| f64::from(tx - x).powi(2) + f64::from(ty - y).powi(2) <= r2)
                 {
                     return true;
                 }
@@ -690,6 +714,42 @@ mod tests {
                 fold(f32::MAX, f32::min),
                 "min, {w}"
             );
+        }
+    }
+
+    #[test]
+    fn the_tall_filter_reaches_its_radius_wherever_the_point_lies_in_its_cell() {
+        let p = CandidateParams::default();
+        let at = |x: f32, y: f32, z: f32| Point {
+            x,
+            y,
+            z,
+            intensity: 0.0,
+            ring: 0,
+        };
+        // A boundary at (x0, y0) and a point 1.5 m up at `d` beside it, for positions of the
+        // pair across a cell (the cells are `tall_radius_m` wide).
+        for k in 0..8 {
+            let (x0, y0) = (6.0 + 0.1 * k as f32, -3.0 + 0.07 * k as f32);
+            for (d, near) in [(0.0, true), (0.7, true), (0.8, false), (1.2, false)] {
+                for (dx, dy) in [(d, 0.0), (0.0, -d), (-0.6 * d, 0.8 * d)] {
+                    let pts = [at(x0 + dx, y0 + dy, -0.2), at(x0 + 3.0, y0, -1.7)];
+                    let height = [1.5, 0.0];
+                    let map = TallMap::new(&pts, &height, &p);
+                    assert_eq!(
+                        map.near(x0, y0),
+                        near,
+                        "{d} m off ({dx}, {dy}) at {x0}, {y0}"
+                    );
+                    // Below the height, or with the filter off, nothing is tall.
+                    let low = TallMap::new(&pts, &[1.1, 0.0], &p);
+                    let off = CandidateParams {
+                        tall_height_m: 0.0,
+                        ..p
+                    };
+                    assert!(!low.near(x0, y0) && !TallMap::new(&pts, &height, &off).near(x0, y0));
+                }
+            }
         }
     }
 
