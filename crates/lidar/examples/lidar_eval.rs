@@ -1,5 +1,6 @@
 //! Tuning and timing tool: simulate N frames in memory and score iGPR and RANSAC per scene
-//! (synthetic numbers), with a miss / false-positive breakdown:
+//! (synthetic numbers), with a miss / false-positive breakdown (by what the ray hit and range,
+//! and by where it lies: beside a driveway or kerb ramp, on the verge, elsewhere):
 //! `cargo run -p curb-lidar --example lidar_eval -- FRAMES [SEED] [--params FILE.toml]
 //! [--urban|--residential] [--plot] [--bench]`. `--params` takes the detection parameter file
 //! of `curbfuse lidar detect --params` (`curbfuse lidar params` prints the defaults); `--urban`
@@ -86,6 +87,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (mut pts, mut secs) = (0usize, 0.0);
     let mut miss: std::collections::BTreeMap<(&str, &str), usize> = Default::default();
     let mut fp: std::collections::BTreeMap<(String, &str), usize> = Default::default();
+    let mut fp_place: std::collections::BTreeMap<&str, usize> = Default::default();
     for i in 0..n {
         let t0 = Instant::now();
         let f = sim::simulate_frame(seed, i, mix, &sensor);
@@ -158,6 +160,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         let k = format!("{:?}", f.hits[cp.index]);
                         let bucket = if cp.range_m < 15.0 { "near" } else { "far" };
                         *fp.entry((k, bucket)).or_insert(0usize) += 1;
+                        // Where it lies in the scene: beside a lowered stretch of curb
+                        // (driveway, kerb ramp), on the verge's band behind the curb, or
+                        // elsewhere.
+                        let (x, y) = (f64::from(cp.x), f64::from(cp.y));
+                        let off = f.scene.road_dist(x, y).0;
+                        let place = if f.scene.is_lowered(x, y) {
+                            "driveway-or-ramp"
+                        } else if f
+                            .scene
+                            .verge
+                            .as_ref()
+                            .is_some_and(|v| (v.from_m..=v.to_m).contains(&off))
+                        {
+                            "verge"
+                        } else {
+                            "elsewhere"
+                        };
+                        *fp_place.entry(place).or_insert(0usize) += 1;
                     }
                 }
             }
@@ -206,6 +226,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     println!("igpr misses: {miss:?}");
     println!("igpr false positives by hit kind and range: {fp:?}");
+    println!("igpr false positives by place: {fp_place:?}");
     println!(
         "igpr {:.0} points/s ({:.1} ms/frame, {} threads)",
         pts as f64 / secs,
