@@ -167,12 +167,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         let off = f.scene.road_dist(x, y).0;
                         let place = if f.scene.is_lowered(x, y) {
                             "driveway-or-ramp"
-                        } else if f
-                            .scene
-                            .verge
-                            .as_ref()
-                            .is_some_and(|v| (v.from_m..=v.to_m).contains(&off))
-                        {
+                        } else if f.scene.verge.as_ref().is_some_and(|v| v.covers(off)) {
                             "verge"
                         } else {
                             "elsewhere"

@@ -280,6 +280,11 @@ impl Verge {
         z
     }
 
+    /// Whether a point `d` metres behind the road edge lies on the verge.
+    pub fn covers(&self, d: f64) -> bool {
+        (self.from_m..self.to_m).contains(&d)
+    }
+
     /// The largest |height| the verge reaches, metres.
     pub fn reach_m(&self) -> f64 {
         self.offset_m.abs() + self.bumps.iter().map(|b| b[0].abs()).sum::<f64>()
@@ -396,7 +401,7 @@ impl Scene {
         }
         let mut h = self.curb_height_m;
         if let Some(v) = &self.verge
-            && (v.from_m..v.to_m).contains(&d)
+            && v.covers(d)
         {
             h += v.height(x, y);
         }
