@@ -1,7 +1,11 @@
 //! Curb chains: a curb is a line that crosses ring after ring, so candidates are linked to their
 //! neighbours on nearby rings, and the chains that cross too few rings are dropped (the foot of
 //! a bush, a kerb stone of a flower bed, a bump on the road: a few points on one or two rings),
-//! as are the short ones that are not straight (the border of a terrain patch).
+//! as are the short ones that are not straight (the border of a terrain patch). A candidate left
+//! out stays when it lies on the line of kept candidates around it: where a straight curb runs
+//! nearly along a ring, consecutive rings meet it metres apart (a ring of range r and the next
+//! one dr farther meet a curb tangent to the first about √(2 r dr) apart, 4.5 m at 14 m), so
+//! the candidates near the tangent point link to nothing, though they continue a curb line.
 use crate::candidates::CurbPoint;
 
 /// Chain parameters.
@@ -17,6 +21,8 @@ use crate::candidates::CurbPoint;
 /// | `link_per_m` | 0.05 | … plus this fraction of the nearer one's range (rings part with range) … |
 /// | `link_per_range_gap` | 1.0 | … plus this times the difference of their ranges (a curb crossing the rings at a slant), or when one lies behind the other within `link_m` across the ray |
 /// | `ring_gap` | 3 | … when their rings differ by at most this |
+/// | `line_reach_m` | 8.0 | a candidate left out stays when the kept ones within this distance, metres, lie on one line (0 = no line rule) … |
+/// | `line_width_m` | 0.15 | … it and they within this of that line, metres (they as root mean square) |
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ChainParams {
@@ -40,6 +46,11 @@ pub struct ChainParams {
     pub link_per_range_gap: f64,
     /// Largest ring difference of two linked candidates.
     pub ring_gap: u16,
+    /// A candidate outside every kept chain stays when the kept candidates within this
+    /// horizontal distance, metres, lie on a line it lies on too (0 = no such rule) …
+    pub line_reach_m: f64,
+    /// … within this distance of that line, metres (and they within it as root mean square).
+    pub line_width_m: f64,
 }
 
 impl Default for ChainParams {
@@ -54,6 +65,8 @@ impl Default for ChainParams {
             link_per_m: 0.05,
             link_per_range_gap: 1.0,
             ring_gap: 3,
+            line_reach_m: 8.0,
+            line_width_m: 0.15,
         }
     }
 }
@@ -160,12 +173,68 @@ pub fn keep_chains(curbs: &[CurbPoint], p: &ChainParams) -> Vec<CurbPoint> {
             (c.count >= p.min_points && c.rings.len() >= p.min_rings && reaches).then_some(r)
         })
         .collect();
+    let keep: Vec<bool> = roots.iter().map(|r| kept.contains(r)).collect();
+    let on_line: Vec<bool> = if p.line_reach_m > 0.0 {
+        let chained: Vec<&CurbPoint> = curbs
+            .iter()
+            .zip(&keep)
+            .filter(|(_, k)| **k)
+            .map(|(c, _)| c)
+            .collect();
+        curbs
+            .iter()
+            .zip(&keep)
+            .map(|(c, &k)| !k && lies_on_line(c, &chained, p))
+            .collect()
+    } else {
+        vec![false; n]
+    };
     curbs
         .iter()
-        .zip(&roots)
-        .filter(|(_, r)| kept.contains(r))
+        .zip(keep.iter().zip(&on_line))
+        .filter(|(_, (k, l))| **k || **l)
         .map(|(c, _)| *c)
         .collect()
+}
+
+/// Whether the kept candidates within `line_reach_m` of `c` (at least `min_points` of them, on
+/// at least `min_rings` rings) lie within `line_width_m` (root mean square) of their principal
+/// line, and `c` lies within `line_width_m` of it too.
+fn lies_on_line(c: &CurbPoint, chained: &[&CurbPoint], p: &ChainParams) -> bool {
+    let near: Vec<&&CurbPoint> = chained
+        .iter()
+        .filter(|k| f64::from(k.x - c.x).hypot(f64::from(k.y - c.y)) <= p.line_reach_m)
+        .collect();
+    if near.len() < p.min_points.max(2) {
+        return false;
+    }
+    let mut rings: Vec<u16> = near.iter().map(|k| k.ring).collect();
+    rings.sort_unstable();
+    rings.dedup();
+    if rings.len() < p.min_rings {
+        return false;
+    }
+    let m = near.len() as f64;
+    let mx = near.iter().map(|k| f64::from(k.x)).sum::<f64>() / m;
+    let my = near.iter().map(|k| f64::from(k.y)).sum::<f64>() / m;
+    let (mut cxx, mut cyy, mut cxy) = (0.0, 0.0, 0.0);
+    for k in &near {
+        let (dx, dy) = (f64::from(k.x) - mx, f64::from(k.y) - my);
+        cxx += dx * dx / m;
+        cyy += dy * dy / m;
+        cxy += dx * dy / m;
+    }
+    // The principal direction: the eigenvector of the larger eigenvalue.
+    let angle = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
+    let (ux, uy) = (angle.cos(), angle.sin());
+    let across = |x: f64, y: f64| ((x - mx) * -uy + (y - my) * ux).abs();
+    let spread = (near
+        .iter()
+        .map(|k| across(f64::from(k.x), f64::from(k.y)).powi(2))
+        .sum::<f64>()
+        / m)
+        .sqrt();
+    spread <= p.line_width_m && across(f64::from(c.x), f64::from(c.y)) <= p.line_width_m
 }
 
 #[cfg(test)]
@@ -262,5 +331,49 @@ mod tests {
             ..p
         };
         assert!(keep_chains(&straight, &strict).is_empty());
+    }
+
+    #[test]
+    fn a_candidate_on_the_line_of_a_kept_chain_stays() {
+        // A straight curb 14.2 m to the left, nearly along the rings: rings 37.. of ranges
+        // 14.3, 15.0, 15.7 … m meet it at x = √(r² − 14.2²): 1.69, 4.84, 6.70 … The first gap
+        // (3.15 m) is beyond the reach at that range (2.4 m), so ring 37's candidate links to
+        // nothing.
+        let d = 14.2f32;
+        let curb: Vec<CurbPoint> = (0..10)
+            .map(|k| {
+                let r = 14.3 + 0.7 * k as f32;
+                cp((r * r - d * d).sqrt(), d, 37 + k as u16)
+            })
+            .collect();
+        let no_line = ChainParams {
+            line_reach_m: 0.0,
+            ..ChainParams::default()
+        };
+        assert_eq!(keep_chains(&curb, &no_line), curb[1..]);
+        // It lies on the line of the kept candidates within 8 m: it stays.
+        let p = ChainParams::default();
+        assert_eq!(keep_chains(&curb, &p), curb);
+        // A bump 0.5 m off that line 4 m past its end, and a candidate on the line 12 m from
+        // the nearest kept one, on rings too far to link, stay out.
+        let mut more = curb.clone();
+        more.push(cp(19.0, d - 0.5, 52));
+        more.push(cp(-7.2, d, 52));
+        // … while one 4 m past the end on the line stays (4 kept candidates lie within 8 m).
+        let mut past = curb.clone();
+        past.push(cp(19.0, d + 0.05, 52));
+        assert_eq!(keep_chains(&past, &p), past);
+        assert_eq!(keep_chains(&more, &p), curb);
+        // Around a bend the kept candidates are not on one line: a candidate inside it, on a ring
+        // too far to link, stays out.
+        let bend: Vec<CurbPoint> = (0..10)
+            .map(|k| {
+                let a = (9.0 * k as f32).to_radians();
+                cp(5.0 + 6.0 * a.sin(), 8.0 - 6.0 * a.cos(), 20 + k as u16)
+            })
+            .collect();
+        let mut inside = bend.clone();
+        inside.push(cp(8.0, 4.0, 40));
+        assert_eq!(keep_chains(&inside, &p), bend);
     }
 }

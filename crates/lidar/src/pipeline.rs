@@ -115,6 +115,8 @@ impl DetectParams {
             ("chains.min_length_m", ch.min_length_m),
             ("chains.straight_length_m", ch.straight_length_m),
             ("chains.straight_width_m", ch.straight_width_m),
+            ("chains.line_reach_m", ch.line_reach_m),
+            ("chains.line_width_m", ch.line_width_m),
         ] {
             if !(v >= 0.0 && v.is_finite()) {
                 return bad(name, "must be ≥ 0");

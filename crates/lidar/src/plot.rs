@@ -44,8 +44,20 @@ pub fn bev_png(path: &Path, bev: &Bev, size: u32) -> Result<()> {
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(|x| err(path, x))?;
+        // The title's font shrinks (down to 9 px) until the title fits the picture's width.
+        let mut title_px = 16;
+        while title_px > 9 {
+            let style = TextStyle::from(("sans-serif", title_px).into_font());
+            let (tw, _) = root
+                .estimate_text_size(bev.title, &style)
+                .map_err(|x| err(path, x))?;
+            if tw + 16 <= w {
+                break;
+            }
+            title_px -= 1;
+        }
         let mut chart = ChartBuilder::on(&root)
-            .caption(bev.title, ("sans-serif", 16))
+            .caption(bev.title, ("sans-serif", title_px))
             .margin(8)
             .x_label_area_size(28)
             .y_label_area_size(36)
@@ -99,4 +111,42 @@ pub fn bev_png(path: &Path, bev: &Bev, size: u32) -> Result<()> {
     }
     let img = image::RgbImage::from_raw(w, h, buf).ok_or_else(|| err(path, "buffer size"))?;
     img.save(path).map_err(|x| err(path, x))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_long_title_shrinks_to_fit_the_picture() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bev.png");
+        let title =
+            "nuscenes_n015_LIDAR_TOP_1532402927647951.pcd.bin — 55 curb points (igpr, hdl-32e)";
+        let bev = Bev {
+            points: &[],
+            obstacle: &[],
+            truth: &[],
+            curbs: &[],
+            correct: &[],
+            title,
+            extent_m: 40.0,
+        };
+        let size = 450;
+        bev_png(&path, &bev, size).unwrap();
+        let img = image::open(&path).unwrap().to_rgb8();
+        // Ink in the title's rows, and none in the outer 3 columns on either side: at 16 px
+        // this title is wider than the picture and runs off both edges.
+        let inked = |x: u32, y: u32| img.get_pixel(x, y).0.iter().any(|&v| v < 200);
+        let rows = 0..20;
+        assert!(
+            rows.clone().any(|y| (0..size).any(|x| inked(x, y))),
+            "no title drawn"
+        );
+        for y in rows {
+            for x in (0..3).chain(size - 3..size) {
+                assert!(!inked(x, y), "title ink at column {x}, row {y}");
+            }
+        }
+    }
 }
