@@ -359,11 +359,11 @@ mod tests {
         let mut more = curb.clone();
         more.push(cp(19.0, d - 0.5, 52));
         more.push(cp(-7.2, d, 52));
+        assert_eq!(keep_chains(&more, &p), curb);
         // … while one 4 m past the end on the line stays (4 kept candidates lie within 8 m).
         let mut past = curb.clone();
         past.push(cp(19.0, d + 0.05, 52));
         assert_eq!(keep_chains(&past, &p), past);
-        assert_eq!(keep_chains(&more, &p), curb);
         // Around a bend the kept candidates are not on one line: a candidate inside it, on a ring
         // too far to link, stays out.
         let bend: Vec<CurbPoint> = (0..10)
